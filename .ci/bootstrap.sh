@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Installs what cpgwalk needs on a Debian machine, idempotently:
+#   1. the Debian packages that are missing (compilers, ODE, Eigen, QEMU, valgrind, ...);
+#   2. a .venv from the pinned requirements.txt (rebuilt only when requirements.txt changes).
+# Called by every make target that needs it; safe to run again and again.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+APT_PACKAGES=(
+  build-essential python3-dev python3-venv libffi-dev pkg-config
+  libode-dev            # the simulator's physics engine (double precision, 0.16.2 on bookworm)
+  libeigen3-dev         # the double-precision reference model in tests/
+  valgrind              # deterministic instruction counts in make bench
+  clang                 # libFuzzer for the frame decoder
+  gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm   # Cortex-M targets under QEMU
+  qemu-system-x86 linux-image-amd64 busybox-static            # a guest kernel with vcan for SocketCAN tests
+)
+
+missing=()
+for p in "${APT_PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q 'install ok installed' || missing+=("$p")
+done
+if ((${#missing[@]})); then
+  echo "bootstrap: installing Debian packages: ${missing[*]}" >&2
+  SUDO=""
+  if [[ $(id -u) -ne 0 ]]; then
+    command -v sudo >/dev/null || { echo "bootstrap: need root or sudo to install: ${missing[*]}" >&2; exit 1; }
+    SUDO=sudo
+  fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq --no-install-recommends "${missing[@]}" >/dev/null
+fi
+
+PY=${PYTHON:-python3}
+stamp=.venv/.requirements.sha256
+want=$(sha256sum requirements.txt | cut -d' ' -f1)
+if [[ ! -x .venv/bin/python || ! -f $stamp || $(cat "$stamp") != "$want" ]]; then
+  echo "bootstrap: creating .venv from requirements.txt" >&2
+  # the stamp is written last, so an interrupted install is redone from scratch next time
+  rm -rf .venv
+  "$PY" -m venv .venv
+  .venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
+  echo "$want" > "$stamp"
+fi

@@ -1,0 +1,30 @@
+# cpgwalk top level. `make demo` and `make test` set up everything they need (see README.md).
+TARGET ?= host
+PY     := .venv/bin/python
+BOOT   := bash .ci/bootstrap.sh
+
+.PHONY: all setup firmware test bench demo clean
+all: firmware
+
+setup:
+	@$(BOOT)
+
+firmware: setup
+	$(MAKE) -C firmware TARGET=$(TARGET)
+
+test: setup
+	$(MAKE) -C firmware TARGET=host
+	$(PY) -m pytest tests
+
+bench: setup
+	$(MAKE) -C firmware TARGET=host
+	$(PY) -m tests.bench
+
+demo: setup
+	$(MAKE) -C firmware TARGET=host
+	$(PY) -m teachers.make_synthetic --out build/teachers/synthetic_walk6.csv
+	$(PY) -m teachers.learn build/teachers/synthetic_walk6.csv --out out/demo
+
+clean:
+	-$(MAKE) -C firmware clean
+	rm -rf build out .pytest_cache .hypothesis
