@@ -1,0 +1,228 @@
+"""Builds and loads the cffi module of the simulator: ODE (Debian libode-dev, double precision)
+plus the C step layer in sim/csrc/, API mode.
+
+The module is named after a hash of everything that goes into it (cdef, C sources, flags, the
+ODE version header), so a change rebuilds and a stale build is never loaded. Builds run in a
+private temporary directory under build/py/ and the finished extension is moved into place with
+an atomic rename, so concurrent builders (parallel tests, several helpers) never see a partial file.
+`python -m sim._build` builds and prints the module path.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.machinery
+import importlib.util
+import os
+import shutil
+import sys
+import tempfile
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+BUILD_DIR = REPO / "build" / "py"
+CSRC = HERE / "csrc"
+C_SOURCES = [CSRC / "simcore.c"]
+ODE_HEADER = Path("/usr/include/ode/version.h")
+CFLAGS = ["-O2", "-std=c99", "-fno-fast-math", "-DdDOUBLE"]   # no fast-math: bit-reproducible
+
+# Only what sim/ uses from ODE, plus the C layer. Struct sim_t is declared partially: Python
+# touches only these fields (cffi checks offsets and types against the real header).
+CDEF = r"""
+typedef double dReal;
+typedef dReal dVector3[4];
+typedef dReal dQuaternion[4];
+typedef struct dxWorld *dWorldID;
+typedef struct dxSpace *dSpaceID;
+typedef struct dxBody *dBodyID;
+typedef struct dxGeom *dGeomID;
+typedef struct dxJoint *dJointID;
+typedef struct dxJointGroup *dJointGroupID;
+typedef struct { dReal mass; dVector3 c; dReal I[12]; ...; } dMass;
+
+static const int dParamLoStop, dParamHiStop, dParamVel, dParamFMax, dParamFudgeFactor,
+    dParamBounce, dParamCFM, dParamStopERP, dParamStopCFM;
+
+int dInitODE2(unsigned int uiInitFlags);
+const char *dGetConfiguration(void);
+int dCheckConfiguration(const char *token);
+void dRandSetSeed(unsigned long s);
+unsigned long dRandGetSeed(void);
+
+dWorldID dWorldCreate(void);
+void dWorldSetGravity(dWorldID, dReal x, dReal y, dReal z);
+void dWorldSetERP(dWorldID, dReal erp);
+void dWorldSetCFM(dWorldID, dReal cfm);
+void dWorldSetContactSurfaceLayer(dWorldID, dReal depth);
+void dWorldSetAutoDisableFlag(dWorldID, int do_auto_disable);
+void dWorldSetQuickStepNumIterations(dWorldID, int num);
+
+dSpaceID dSimpleSpaceCreate(dSpaceID space);
+void dSpaceSetCleanup(dSpaceID space, int mode);
+dGeomID dCreatePlane(dSpaceID space, dReal a, dReal b, dReal c, dReal d);
+dGeomID dCreateBox(dSpaceID space, dReal lx, dReal ly, dReal lz);
+dGeomID dCreateSphere(dSpaceID space, dReal radius);
+dGeomID dCreateCapsule(dSpaceID space, dReal radius, dReal length);
+void dGeomSetBody(dGeomID, dBodyID);
+dJointGroupID dJointGroupCreate(int max_size);
+
+dBodyID dBodyCreate(dWorldID);
+void dBodySetPosition(dBodyID, dReal x, dReal y, dReal z);
+void dBodySetQuaternion(dBodyID, const dQuaternion q);
+void dBodySetMass(dBodyID, const dMass *mass);
+void dBodyGetMass(dBodyID, dMass *mass);
+const dReal *dBodyGetPosition(dBodyID);
+const dReal *dBodyGetQuaternion(dBodyID);
+int dBodyIsEnabled(dBodyID);
+void dBodyEnable(dBodyID);
+void dMassSetZero(dMass *);
+void dMassSetBoxTotal(dMass *, dReal total_mass, dReal lx, dReal ly, dReal lz);
+void dMassSetSphereTotal(dMass *, dReal total_mass, dReal radius);
+void dMassSetCapsuleTotal(dMass *, dReal total_mass, int direction, dReal radius, dReal length);
+
+dJointID dJointCreateHinge(dWorldID, dJointGroupID);
+dJointID dJointCreateFixed(dWorldID, dJointGroupID);
+void dJointAttach(dJointID, dBodyID body1, dBodyID body2);
+void dJointSetFixed(dJointID);
+void dJointSetHingeAnchor(dJointID, dReal x, dReal y, dReal z);
+void dJointSetHingeAxis(dJointID, dReal x, dReal y, dReal z);
+void dJointSetHingeParam(dJointID, int parameter, dReal value);
+dReal dJointGetHingeParam(dJointID, int parameter);
+void dJointGetHingeAnchor(dJointID, dVector3 result);
+void dJointGetHingeAnchor2(dJointID, dVector3 result);
+void dJointGetHingeAxis(dJointID, dVector3 result);
+dReal dJointGetHingeAngle(dJointID);
+dBodyID dJointGetBody(dJointID, int index);
+
+#define SIM_MAX_BODIES ...
+#define SIM_MAX_JOINTS ...
+#define SIM_MAX_CONTACTS ...
+#define SIM_OUT_MAX ...
+typedef struct {
+    dWorldID world; dSpaceID space; dGeomID ground; dJointGroupID contacts;
+    int n_bodies, n_joints;
+    dBodyID body[...];
+    double body_mass[...];
+    dJointID joint[...];
+    int imu_body;
+    int foot_body[2];
+    dGeomID foot_geom[2];
+    double dt; int quickstep; double kp;
+    double vmax[...]; double lo[...]; double hi[...];
+    int limit_quirk; int clamp_targets; double target_margin; double lin_drag, ang_drag; double soft_erp, soft_cfm, slip; int max_contacts;
+    double gravity[3]; double fall_height; double fall_cos_tilt;
+    double target[...]; double push_force[3]; int push_steps;
+    double vel_cmd[...]; long steps; double time; int fallen; double fall_time; int n_contacts;
+    int broken; int ode_errno; char ode_error[...]; long ode_messages; char ode_last_message[...];
+    int n_out;
+    int off_time, off_q, off_dq, off_effort, off_target, off_cmd, off_gyro, off_acc;
+    int off_foot_force, off_foot_cop, off_foot_n, off_torso_pos, off_torso_quat;
+    int off_torso_vel, off_torso_angvel, off_com, off_fallen, off_body_pos, off_body_quat;
+    double out[...];
+    ...;
+} sim_t;
+#define SIM_E_BROKEN ...
+#define SIM_E_ODE ...
+#define SIM_E_DIVERGED ...
+void sim_install_handlers(void);
+sim_t *sim_new(void);
+void sim_free(sim_t *s);
+int sim_layout(sim_t *s);
+void sim_destroy_world(sim_t *s);
+void sim_sense(sim_t *s);
+int sim_step(sim_t *s, int n, const double *targets, double *rec, int stop_on_fall);
+"""
+
+
+class OdeConfigError(RuntimeError):
+    """libode is missing or was not built with double precision."""
+
+
+def _digest() -> str:
+    h = hashlib.sha256()
+    for part in (CDEF.encode(), " ".join(CFLAGS).encode(), sys.version.encode()):
+        h.update(part)
+    for p in sorted(CSRC.iterdir()):
+        if p.suffix in (".c", ".h"):
+            h.update(p.name.encode())
+            h.update(p.read_bytes())
+    if ODE_HEADER.exists():
+        h.update(ODE_HEADER.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def module_name() -> str:
+    return f"_sim_ode_{_digest()}"
+
+
+def _find_built(name: str) -> Path | None:
+    for suffix in importlib.machinery.EXTENSION_SUFFIXES:
+        p = BUILD_DIR / f"{name}{suffix}"
+        if p.exists():
+            return p
+    return None
+
+
+def build(verbose: bool = False) -> Path:
+    """Builds the extension unless a build of the current sources exists; returns its path."""
+    name = module_name()
+    done = _find_built(name)
+    if done is not None:
+        return done
+    import cffi  # only needed when building
+
+    if not ODE_HEADER.exists():
+        raise OdeConfigError(f"{ODE_HEADER} not found: install libode-dev (bash .ci/bootstrap.sh)")
+    BUILD_DIR.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=BUILD_DIR))
+    try:
+        ffi = cffi.FFI()
+        ffi.cdef(CDEF)
+        ffi.set_source(name, '#include "simcore.h"\n',
+                       sources=[str(p) for p in C_SOURCES], include_dirs=[str(CSRC)],
+                       libraries=["ode", "m"], extra_compile_args=CFLAGS)
+        built = Path(ffi.compile(tmpdir=str(tmp), verbose=verbose))
+        final = BUILD_DIR / built.name
+        os.replace(built, final)   # atomic: a concurrent builder's identical file may be replaced
+        return final
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+_loaded: tuple[Any, Any] | None = None
+
+
+def load() -> tuple[Any, Any]:
+    """(ffi, lib) of the simulator module, built if needed; checks ODE's precision once."""
+    global _loaded
+    if _loaded is not None:
+        return _loaded
+    path = build()
+    spec = importlib.util.spec_from_file_location(module_name(), path)
+    assert spec is not None and spec.loader is not None
+    mod: ModuleType = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    ffi, lib = mod.ffi, mod.lib  # type: ignore[attr-defined]
+    if not lib.dInitODE2(0):
+        raise OdeConfigError("dInitODE2 failed")
+    lib.sim_install_handlers()
+    config = ffi.string(lib.dGetConfiguration()).decode()
+    # The headers are compiled with dDOUBLE; a single-precision libode would silently corrupt
+    # every call, so refuse to run rather than produce wrong physics.
+    if not lib.dCheckConfiguration(b"ODE_double_precision"):
+        raise OdeConfigError(f"libode is not double precision (dGetConfiguration: {config!r}); "
+                             "install Debian's libode-dev (double precision)")
+    _loaded = (ffi, lib)
+    return _loaded
+
+
+def ode_configuration() -> str:
+    ffi, lib = load()
+    return ffi.string(lib.dGetConfiguration()).decode()
+
+
+if __name__ == "__main__":
+    print(build(verbose="-v" in sys.argv))
+    print(ode_configuration())

@@ -1,0 +1,91 @@
+"""The trajectory CSV reader (teacher format) and open-loop playback."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sim.rollout import rollout
+from sim.trajectory import TrajectoryError, read_trajectory
+from sim.world import World
+
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "traj.csv"
+    p.write_text(text)
+    return p
+
+
+def test_reads_comments_header_and_rows(tmp_path: Path) -> None:
+    p = _write(tmp_path, "# format: cpgwalk-teacher 1\n# period: 0.5\n\nt,rlj3,llj3\n0,0.1,-0.1\n0.25,0.2,-0.2\n")
+    tr = read_trajectory(p, ["rlj3", "llj3"])
+    assert tr.joints == ("rlj3", "llj3")
+    assert tr.metadata["period"] == "0.5"
+    np.testing.assert_array_equal(tr.t, [0, 0.25])
+    assert tr.duration == pytest.approx(0.5)
+    # linear interpolation, and looping wraps from the last sample back to the first
+    np.testing.assert_allclose(tr.sample(np.array([0.125, 0.375, 0.625])),
+                               [[0.15, -0.15], [0.15, -0.15], [0.15, -0.15]])
+    np.testing.assert_allclose(tr.sample(np.array([0.4]), loop=False), [[0.2, -0.2]])
+
+
+@pytest.mark.parametrize("text, msg", [
+    ("x,rlj3\n0,1\n1,2\n", r"traj\.csv:1: header must start with 't'"),
+    ("t,rlj9\n0,1\n1,2\n", r"traj\.csv:1: unknown joint 'rlj9'"),
+    ("t,rlj3,rlj3\n0,1,1\n1,2,2\n", r"traj\.csv:1: duplicate column 'rlj3'"),
+    ("t,rlj3\n0,1\n1\n", r"traj\.csv:3: 1 values, header has 2 columns"),
+    ("t,rlj3\n0,1\n1,abc\n", r"traj\.csv:3: not a number: 'abc'"),
+    ("t,rlj3\n0,1\n1,nan\n", r"traj\.csv:3: rlj3 is not finite"),
+    ("t,rlj3\n0,1\n0,2\n", r"traj\.csv:3: time 0.0 does not increase"),
+    ("# only comments\n", r"traj\.csv: no header line"),
+    ("t,rlj3\n0,1\n", r"traj\.csv: needs at least 2 samples"),
+])
+def test_bad_files_give_one_line_with_the_line_number(tmp_path: Path, text: str, msg: str) -> None:
+    p = _write(tmp_path, text)
+    with pytest.raises(TrajectoryError, match=msg) as e:
+        read_trajectory(p, ["rlj3", "llj3"])
+    assert "\n" not in str(e.value)
+
+
+def test_replay_drives_the_named_joints_and_holds_the_rest(tmp_path: Path) -> None:
+    t = np.arange(0, 1.0, 0.01)
+    rows = "\n".join(f"{v:.2f},{0.3 * np.sin(2 * np.pi * v):.6f}" for v in t)
+    p = _write(tmp_path, "t,hj1\n" + rows + "\n")
+    w = World()
+    tr = read_trajectory(p, w.joint_names)
+    from sim.record import Recorder, Recording
+    rec = Recorder()
+    res = rollout(tr, 2.0, world=w, recorder=rec)
+    assert not res.fell
+    assert rec.meta is not None
+    r = Recording(rec.frames(), rec.meta)
+    i = w.model.joint_index("hj1")
+    q, tt = r.field("q"), r.field("time")
+    # the head yaw follows the file through the servo: a P loop into a velocity motor that reaches
+    # its commanded speed within the step is the first-order filter q += kp dt (target - q)
+    target = tr.targets(w.joint_names, tt)[:, i]
+    a = w.options.servo_kp * w.options.dt
+    expect, qk = np.empty_like(tt), 0.0
+    for k in range(tt.size):
+        qk += a * (target[k] - qk)
+        expect[k] = qk
+    assert np.abs(q[:, i] - expect).max() < 2e-3
+    assert np.ptp(q[:, i]) > 0.5
+    others = np.delete(q, i, axis=1)
+    assert np.abs(others).max() < 0.01
+
+
+def test_the_example_gait_walks() -> None:
+    """sim/examples/example_walk6.csv (python -m sim.example_gait) played open-loop for 10 s:
+    a regression check of the whole chain (reader, servos, contacts) on a walking robot."""
+    w = World()
+    tr = read_trajectory(Path(__file__).resolve().parents[2] / "sim" / "examples" / "example_walk6.csv",
+                         w.joint_names)
+    times = (np.arange(500) + 1) * w.options.dt
+    targets = tr.targets(w.joint_names, times) * np.clip(times / 0.5, 0, 1)[:, None]
+    r = rollout(targets, 10.0, world=w)
+    assert not r.fell
+    assert r.distance > 3.0                     # m in 10 s (measured 4.7)
+    assert abs(r.lateral) < 1.0
