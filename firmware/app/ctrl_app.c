@@ -1,0 +1,509 @@
+/* ctrl_app.c - the controller application: frames in, one CPG tick per SYNC, frames out. */
+#include "ctrl_app.h"
+
+#include <string.h>
+
+#define LOG(c, lvl, ev, a, b)                                                                   \
+    do {                                                                                        \
+        if ((c)->port->log != 0)                                                                \
+            (c)->port->log((c)->port->user, (lvl), (ev), (int32_t)(a), (int32_t)(b));           \
+    } while (0)
+
+/* canonical indices of the default joints: rlj3 rlj4 rlj5 llj3 llj4 llj5 */
+static const uint8_t ctrl_pitch_joints[6] = {12u, 13u, 14u, 18u, 19u, 20u};
+
+static uint32_t sat_inc(uint32_t v) { return v == UINT32_MAX ? v : v + 1u; }
+
+static uint32_t sat_add(uint32_t v, uint32_t d) { return v > UINT32_MAX - d ? UINT32_MAX : v + d; }
+
+static uint16_t sat_u16(uint32_t v) { return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v; }
+
+/* log a counter on its 1st, 10th, 100th, ... occurrence: visible, yet bounded under a flood */
+static int decade(uint32_t n)
+{
+    while (n >= 10u && n % 10u == 0u)
+        n /= 10u;
+    return n == 1u;
+}
+
+void ctrl_default_config(ctrl_config_t *cfg)
+{
+    unsigned j;
+    if (cfg == 0)
+        return;
+    memset(cfg, 0, sizeof *cfg);
+    cfg->layout = (uint8_t)CPG_LAYOUT_TWO_LAYER;
+    cfg->n_joints = 6u;
+    for (j = 0u; j < 6u; j++)
+        cfg->joint[j] = ctrl_pitch_joints[j];
+    cfg->rhythm_joint = 0u;
+    cfg->produce_sync = 0u;
+    cfg->tick_us = 20000u;
+    cfg->watch_mask = (1u << PROTO_N_SERVOS) - 1u;
+    cfg->watchdog_ticks = 3u;
+    cfg->heartbeat_ticks = 50u;
+}
+
+static int check_config(const ctrl_config_t *cfg)
+{
+    unsigned i, k;
+    if (cfg->n_joints < 1u || cfg->n_joints > PROTO_N_SERVOS || cfg->n_joints > CPG_MAX_JOINTS)
+        return CTRL_E_CONFIG;
+    for (i = 0u; i < cfg->n_joints; i++) {
+        if (cfg->joint[i] >= PROTO_N_SERVOS)
+            return CTRL_E_CONFIG;
+        for (k = 0u; k < i; k++)
+            if (cfg->joint[k] == cfg->joint[i])
+                return CTRL_E_CONFIG;
+    }
+    if (cfg->rhythm_joint >= cfg->n_joints)
+        return CTRL_E_CONFIG;
+    if (cfg->tick_us < 1000u || cfg->tick_us > 100000u || cfg->tick_us % 1000u != 0u)
+        return CTRL_E_CONFIG;
+    if (cfg->watchdog_ticks < 1u || cfg->watchdog_ticks > 1000u)
+        return CTRL_E_CONFIG;
+    if ((cfg->watch_mask >> PROTO_N_SERVOS) != 0u)
+        return CTRL_E_CONFIG;
+    for (i = 0u; i < PROTO_N_SERVOS; i++)
+        if (cfg->home[i] < proto_joint_lo(i) || cfg->home[i] > proto_joint_hi(i))
+            return CTRL_E_CONFIG;
+    return CTRL_OK;
+}
+
+int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
+{
+    cpg_config_t cc;
+    unsigned i;
+    int rc;
+    if (c == 0 || cfg == 0 || port == 0 || port->can_tx == 0)
+        return CTRL_E_NULL;
+    rc = check_config(cfg);
+    if (rc != CTRL_OK)
+        return rc;
+    if (cpg_default_config(&cc, (cpg_layout_t)cfg->layout, cfg->n_joints) != CPG_OK)
+        return CTRL_E_CONFIG;
+    memset(c, 0, sizeof *c);
+    c->cfg = *cfg;
+    c->port = port;
+    fix_ctx_init(&c->fx);
+    cc.tick_us = cfg->tick_us;
+    cc.substeps = (uint16_t)(cfg->tick_us / 1000u); /* 1 ms oscillator steps (DESIGN.md) */
+    cc.rhythm_joint = cfg->rhythm_joint;
+    for (i = 0u; i < cfg->n_joints; i++) {
+        cc.lim_lo_q27[i] = fix_from_pos_bus(&c->fx, proto_joint_lo(cfg->joint[i]));
+        cc.lim_hi_q27[i] = fix_from_pos_bus(&c->fx, proto_joint_hi(cfg->joint[i]));
+        c->teach_banks = (uint8_t)(c->teach_banks | (1u << (cfg->joint[i] / PROTO_TEACH_PER_BANK)));
+    }
+    if (cpg_init(&c->cpg, &cc) != CPG_OK)
+        return CTRL_E_CPG;
+    for (i = 0u; i < PROTO_N_SERVOS; i++)
+        c->target[i] = cfg->home[i];
+    return CTRL_OK;
+}
+
+static void tx(ctrl_t *c, const proto_msg_t *m)
+{
+    proto_frame_t f;
+    if (proto_encode(m, &f) != PROTO_OK) {
+        /* an out-of-range value would be a bug in this file; count it, never send garbage */
+        c->n.tx_errors = sat_inc(c->n.tx_errors);
+        return;
+    }
+    if (c->n_tx < CTRL_TX_MAX)
+        c->tx[c->n_tx++] = f;
+    if (c->port->can_tx(c->port->user, &f) != PORT_OK)
+        c->n.tx_errors = sat_inc(c->n.tx_errors);
+}
+
+static void tx_heartbeat(ctrl_t *c, uint8_t state)
+{
+    proto_msg_t m;
+    memset(&m, 0, sizeof m);
+    m.kind = PROTO_MSG_HEARTBEAT;
+    m.node = PROTO_NODE_CTRL;
+    m.u.hb.state = state;
+    tx(c, &m);
+}
+
+void ctrl_boot(ctrl_t *c)
+{
+    if (c == 0)
+        return;
+    c->n_tx = 0u;
+    tx_heartbeat(c, PROTO_HB_BOOTUP);
+    c->n_tx = 0u; /* not part of a tick */
+}
+
+void ctrl_heartbeat_preop(ctrl_t *c)
+{
+    if (c == 0)
+        return;
+    tx_heartbeat(c, PROTO_HB_PREOP);
+    c->n_tx = 0u;
+}
+
+static void malformed(ctrl_t *c, const proto_frame_t *f, int rc)
+{
+    c->n.rx_malformed = sat_inc(c->n.rx_malformed);
+    if (decade(c->n.rx_malformed))
+        LOG(c, PORT_LOG_WARN,
+            rc == PROTO_E_ID ? "rx: unknown frame ignored (a=id, b=count)"
+            : rc == PROTO_E_LEN ? "rx: frame of wrong length ignored (a=id, b=count)"
+                                : "rx: frame with out-of-range value ignored (a=id, b=count)",
+            f->id, c->n.rx_malformed);
+}
+
+int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
+{
+    proto_msg_t m;
+    int rc;
+    unsigned j, s;
+    if (c == 0 || f == 0)
+        return CTRL_RX_NONE;
+    c->n.rx_frames = sat_inc(c->n.rx_frames);
+    rc = proto_decode(f, &m);
+    if (rc != PROTO_OK) {
+        malformed(c, f, rc);
+        return CTRL_RX_MALFORMED;
+    }
+    switch (m.kind) {
+    case PROTO_MSG_SYNC:
+        if (c->cfg.produce_sync) {
+            /* two SYNC producers on one bus is a wiring/config fault: count, keep our timing */
+            c->n.rx_foreign = sat_inc(c->n.rx_foreign);
+            if (decade(c->n.rx_foreign))
+                LOG(c, PORT_LOG_WARN, "rx: SYNC from another producer ignored (a=counter, b=count)",
+                    m.u.sync.counter, c->n.rx_foreign);
+            return CTRL_RX_NONE;
+        }
+        if (sync_counter != 0)
+            *sync_counter = m.u.sync.counter;
+        if (c->started && m.u.sync.counter == c->counter) {
+            c->n.rx_duplicate = sat_inc(c->n.rx_duplicate);
+            return CTRL_RX_SYNC_DUP;
+        }
+        return CTRL_RX_SYNC;
+    case PROTO_MSG_SERVO_STATE:
+        j = (unsigned)m.node - 1u;
+        if (c->servo_seen[j] && c->servo[j].counter == m.u.servo_state.counter)
+            c->n.rx_duplicate = sat_inc(c->n.rx_duplicate);
+        c->servo[j] = m.u.servo_state;
+        c->servo_seen[j] = 1u;
+        return CTRL_RX_NONE;
+    case PROTO_MSG_CTRL_TEACH:
+        if (c->teach_valid[m.u.teach.bank] && c->teach_counter[m.u.teach.bank] == m.u.teach.counter)
+            c->n.rx_duplicate = sat_inc(c->n.rx_duplicate);
+        for (s = 0u; s < PROTO_TEACH_PER_BANK; s++) {
+            j = (unsigned)m.u.teach.bank * PROTO_TEACH_PER_BANK + s;
+            if (j < PROTO_N_SERVOS)
+                c->teach[j] = m.u.teach.q[s];
+        }
+        c->teach_counter[m.u.teach.bank] = m.u.teach.counter;
+        c->teach_valid[m.u.teach.bank] = 1u;
+        c->teach_ever = 1u;
+        return CTRL_RX_NONE;
+    case PROTO_MSG_CTRL_CMD:
+        if (c->n_cmd < CTRL_CMD_QUEUE) {
+            c->cmdq[c->n_cmd++] = m.u.cmd;
+        } else {
+            c->n.commands_failed = sat_inc(c->n.commands_failed);
+            LOG(c, PORT_LOG_WARN, "rx: command queue full, command dropped (a=command, b=queued)",
+                m.u.cmd.command, c->n_cmd);
+        }
+        return CTRL_RX_NONE;
+    case PROTO_MSG_IMU_GYRO:
+        c->gyro = m.u.vec3;
+        return CTRL_RX_NONE;
+    case PROTO_MSG_IMU_ACCEL:
+        c->accel = m.u.vec3;
+        return CTRL_RX_NONE;
+    case PROTO_MSG_FOOT:
+        c->foot[m.node == PROTO_NODE_FOOT_R ? 0 : 1] = m.u.foot;
+        return CTRL_RX_NONE;
+    case PROTO_MSG_EMCY:
+        if (m.node != PROTO_NODE_CTRL) {
+            c->n.emcy_rx = sat_inc(c->n.emcy_rx);
+            LOG(c, PORT_LOG_WARN, "rx: EMCY from a node (a=node, b=error code)", m.node,
+                m.u.emcy.error_code);
+        }
+        return CTRL_RX_NONE;
+    case PROTO_MSG_SERVO_CMD:
+    case PROTO_MSG_CTRL_STATUS:
+    case PROTO_MSG_CTRL_DIAG:
+        /* frames only this controller should send: a second controller on the bus */
+        c->n.rx_foreign = sat_inc(c->n.rx_foreign);
+        if (decade(c->n.rx_foreign))
+            LOG(c, PORT_LOG_WARN, "rx: frame of another controller ignored (a=id, b=count)", f->id,
+                c->n.rx_foreign);
+        return CTRL_RX_NONE;
+    default: /* NMT, heartbeats: nothing to do for this controller */
+        return CTRL_RX_NONE;
+    }
+}
+
+int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg)
+{
+    int rc = CPG_OK;
+    unsigned i;
+    if (c == 0)
+        return CTRL_E_NULL;
+    c->n.commands = sat_inc(c->n.commands);
+    switch (command) {
+    case PROTO_CMD_LEARN:
+        rc = cpg_learn(&c->cpg);
+        break;
+    case PROTO_CMD_STOP:
+        rc = cpg_stop(&c->cpg);
+        break;
+    case PROTO_CMD_FREE_RUN:
+        rc = cpg_free_run(&c->cpg);
+        break;
+    case PROTO_CMD_STORE:
+        rc = cpg_export(&c->cpg, &c->params);
+        if (rc == CPG_OK) {
+            rc = c->port->nv_write == 0 ? PORT_E_NOSTORE
+                 : c->port->nv_write(c->port->user, arg, (const uint8_t *)&c->params,
+                                     (uint32_t)sizeof c->params);
+        }
+        break;
+    case PROTO_CMD_LOAD:
+        rc = c->port->nv_read == 0 ? PORT_E_NOSTORE
+             : c->port->nv_read(c->port->user, arg, (uint8_t *)&c->params, (uint32_t)sizeof c->params);
+        if (rc == PORT_OK)
+            rc = cpg_import(&c->cpg, &c->params);
+        break;
+    case PROTO_CMD_RESUME:
+        if (c->hold) {
+            c->hold = 0u;
+            for (i = 0u; i < PROTO_N_SERVOS; i++)
+                c->stale[i] = 0u;
+            c->pending_emcy = 2u; /* EMCY "error reset" (CiA 301: code 0) */
+            LOG(c, PORT_LOG_INFO, "resume: gait released (a=tick, b=0)", c->n.ticks, 0);
+        }
+        break;
+    case PROTO_CMD_HOLD:
+        if (!c->hold)
+            LOG(c, PORT_LOG_INFO, "hold: posture held by command (a=tick, b=0)", c->n.ticks, 0);
+        c->hold = 1u;
+        break;
+    default:
+        rc = CTRL_E_CONFIG;
+        break;
+    }
+    if (rc != 0) {
+        c->n.commands_failed = sat_inc(c->n.commands_failed);
+        LOG(c, PORT_LOG_WARN, "command failed (a=command, b=error code)", command, rc);
+        return rc;
+    }
+    LOG(c, PORT_LOG_INFO, "command done (a=command, b=argument)", command, arg);
+    return CTRL_OK;
+}
+
+/* the watched servos: fresh when they answered the previous SYNC; the watchdog */
+static void check_servos(ctrl_t *c, uint8_t prev, uint8_t counter)
+{
+    unsigned j, first = 0u;
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        if (!((c->cfg.watch_mask >> j) & 1u) || !c->servo_seen[j])
+            continue; /* armed by its first state frame */
+        if (c->servo[j].counter == prev) {
+            c->stale[j] = 0u;
+            continue;
+        }
+        c->n.rx_lost = sat_inc(c->n.rx_lost);
+        if (c->stale[j] < 0xFFFFu)
+            c->stale[j]++;
+        if (c->stale[j] >= c->cfg.watchdog_ticks && first == 0u)
+            first = j + 1u;
+    }
+    if (first != 0u && !c->hold) {
+        c->hold = 1u;
+        c->pending_emcy = 1u;
+        c->emcy_info = (uint8_t)first;
+        c->n.watchdog_trips = sat_inc(c->n.watchdog_trips);
+        LOG(c, PORT_LOG_ERROR, "watchdog: servo state stopped, gait stopped, posture held (a=node, b=sync)",
+            first, counter);
+    }
+}
+
+/* the teacher sample for this tick: every needed bank answered the previous SYNC */
+static int teacher_fresh(ctrl_t *c, uint8_t prev)
+{
+    unsigned b, i, missing = 0u;
+    cpg_status_t st;
+    for (b = 0u; b < PROTO_TEACH_BANKS; b++)
+        if ((((unsigned)c->teach_banks >> b) & 1u) && !(c->teach_valid[b] && c->teach_counter[b] == prev))
+            missing++;
+    if (missing != 0u) {
+        /* a teacher stream that has started and then misses a tick: lost frames */
+        cpg_get_status(&c->cpg, &st);
+        if (c->teach_ever && st.teacher_needed &&
+            (st.mode == CPG_MODE_LEARNING || st.mode == CPG_MODE_LOCKED))
+            c->n.rx_lost = sat_add(c->n.rx_lost, missing);
+        return 0;
+    }
+    for (i = 0u; i < c->cfg.n_joints; i++)
+        c->teach_q27[i] = fix_from_pos_bus(&c->fx, c->teach[c->cfg.joint[i]]);
+    return 1;
+}
+
+static int16_t clamp_joint(unsigned j, int16_t v)
+{
+    if (v < proto_joint_lo(j))
+        return proto_joint_lo(j);
+    if (v > proto_joint_hi(j))
+        return proto_joint_hi(j);
+    return v;
+}
+
+static uint16_t q27_to_e4(int32_t v) /* Q4.27 -> 1e-4 units, >= 0, saturated */
+{
+    int64_t r;
+    if (v <= 0)
+        return 0u;
+    r = ((int64_t)v * 10000 + ((int64_t)1 << 26)) >> 27;
+    return r > 0xFFFF ? (uint16_t)0xFFFFu : (uint16_t)r;
+}
+
+static uint16_t q16_to_e3(int32_t v) /* Q15.16 -> 1e-3 units, >= 0, saturated */
+{
+    int64_t r;
+    if (v <= 0)
+        return 0u;
+    r = ((int64_t)v * 1000 + ((int64_t)1 << 15)) >> 16;
+    return r > 0xFFFF ? (uint16_t)0xFFFFu : (uint16_t)r;
+}
+
+uint8_t ctrl_next_counter(const ctrl_t *c)
+{
+    return proto_sync_next(c == 0 ? 0u : c->counter);
+}
+
+int ctrl_tick(ctrl_t *c, uint8_t counter)
+{
+    proto_msg_t m;
+    cpg_status_t st;
+    uint8_t prev;
+    unsigned i, d, n;
+    int mode = 0, have_teach;
+
+    if (c == 0)
+        return CTRL_E_NULL;
+    if (counter < 1u || counter > PROTO_SYNC_MAX)
+        return CTRL_E_CONFIG;
+    prev = c->started ? c->counter : 0u;
+    if (c->started) {
+        d = proto_sync_delta(c->counter, counter);
+        if (d > 1u) {
+            c->n.rx_lost = sat_add(c->n.rx_lost, d - 1u); /* SYNCs we never saw */
+            LOG(c, PORT_LOG_WARN, "rx: SYNC counter jumped, ticks lost (a=lost, b=counter)", d - 1u,
+                counter);
+        }
+    }
+    c->n_tx = 0u;
+
+    /* 1. commands, in arrival order */
+    n = c->n_cmd;
+    c->n_cmd = 0u;
+    for (i = 0u; i < n; i++)
+        (void)ctrl_command(c, c->cmdq[i].command, c->cmdq[i].arg);
+
+    /* 2. inputs */
+    check_servos(c, prev, counter);
+    have_teach = teacher_fresh(c, prev);
+
+    /* 3. the CPG, unless the posture is held */
+    if (!c->hold) {
+        mode = cpg_tick(&c->cpg, have_teach ? c->teach_q27 : (const int32_t *)0, c->out_q27);
+        if (mode < 0) {
+            LOG(c, PORT_LOG_ERROR, "cpg_tick failed (a=error code, b=sync)", mode, counter);
+        } else {
+            if (mode != CPG_MODE_IDLE)
+                c->cpg_active = 1u;
+            if (c->cpg_active)
+                for (i = 0u; i < c->cfg.n_joints; i++) {
+                    unsigned j = c->cfg.joint[i];
+                    c->target[j] = clamp_joint(j, fix_to_pos_bus(&c->fx, c->out_q27[i]));
+                }
+        }
+    }
+
+    /* 4. outputs: targets for every servo, then the controller's own frames, STATUS last */
+    if (!c->started) {
+        memset(&m, 0, sizeof m);
+        m.kind = PROTO_MSG_NMT;
+        m.u.nmt.command = PROTO_NMT_START;
+        m.u.nmt.node = 0u; /* all nodes operational */
+        tx(c, &m);
+    }
+    for (i = 0u; i < PROTO_N_SERVOS; i++) {
+        memset(&m, 0, sizeof m);
+        m.kind = PROTO_MSG_SERVO_CMD;
+        m.node = (uint8_t)(PROTO_NODE_SERVO_FIRST + i);
+        m.u.servo_cmd.target = clamp_joint(i, c->target[i]);
+        m.u.servo_cmd.control = (uint8_t)(PROTO_SERVO_CTL_ENABLE | (c->hold ? PROTO_SERVO_CTL_HOLD : 0u));
+        m.u.servo_cmd.counter = counter;
+        tx(c, &m);
+    }
+    if (c->pending_emcy != 0u) {
+        memset(&m, 0, sizeof m);
+        m.kind = PROTO_MSG_EMCY;
+        m.node = PROTO_NODE_CTRL;
+        if (c->pending_emcy == 1u) {
+            m.u.emcy.error_code = PROTO_EMCY_RPDO_TIMEOUT;
+            m.u.emcy.error_register = PROTO_EMCY_REG_GENERIC | PROTO_EMCY_REG_COMM;
+            m.u.emcy.info = c->emcy_info;
+        }
+        m.u.emcy.counter = counter;
+        tx(c, &m);
+        c->pending_emcy = 0u;
+    }
+    c->n.ticks = sat_inc(c->n.ticks);
+    if (c->cfg.heartbeat_ticks != 0u && (c->n.ticks - 1u) % c->cfg.heartbeat_ticks == 0u)
+        tx_heartbeat(c, PROTO_HB_OPERATIONAL);
+
+    cpg_get_status(&c->cpg, &st);
+    memset(&m, 0, sizeof m);
+    m.kind = PROTO_MSG_CTRL_DIAG;
+    m.node = PROTO_NODE_CTRL;
+    m.u.diag.rx_malformed = sat_u16(c->n.rx_malformed);
+    m.u.diag.rx_lost = sat_u16(c->n.rx_lost);
+    m.u.diag.rx_duplicate = sat_u16(c->n.rx_duplicate);
+    n = (unsigned)sat_add(st.overflow, c->fx.overflow);
+    m.u.diag.overflow = (uint8_t)(n > 255u ? 255u : n);
+    m.u.diag.counter = counter;
+    tx(c, &m);
+
+    memset(&m, 0, sizeof m);
+    m.kind = PROTO_MSG_CTRL_STATUS;
+    m.node = PROTO_NODE_CTRL;
+    m.u.status.mode = (uint8_t)(st.mode & 3u);
+    m.u.status.stage = (uint8_t)(st.stage > 5u ? 5u : st.stage);
+    m.u.status.teacher_needed = (uint8_t)(st.teacher_needed ? 1u : 0u);
+    m.u.status.hold = c->hold;
+    m.u.status.omega = q16_to_e3(st.omega_q16);
+    m.u.status.k = q27_to_e4(st.k_q27);
+    m.u.status.error = q27_to_e4(st.err_q27);
+    m.u.status.counter = counter;
+    tx(c, &m);
+
+    if (c->cfg.produce_sync) {
+        memset(&m, 0, sizeof m);
+        m.kind = PROTO_MSG_SYNC;
+        m.u.sync.counter = counter;
+        tx(c, &m);
+    }
+    c->counter = counter;
+    c->started = 1u;
+    return mode < 0 ? mode : (int)st.mode;
+}
+
+void ctrl_retransmit(ctrl_t *c)
+{
+    unsigned i;
+    if (c == 0)
+        return;
+    for (i = 0u; i < c->n_tx; i++)
+        if (c->port->can_tx(c->port->user, &c->tx[i]) != PORT_OK)
+            c->n.tx_errors = sat_inc(c->n.tx_errors);
+}

@@ -1,0 +1,127 @@
+/*
+ * ctrl_app.h - the cpgwalk controller application: one CPG (firmware/core) on the CAN bus
+ * (firmware/proto), talking to the world only through port.h.
+ *
+ * The platform's main loop hands every received frame to ctrl_on_frame() (it latches inputs and
+ * counts bad frames) and calls ctrl_tick() once per SYNC: when it receives one (lockstep, the
+ * simulator side produces SYNC) or at its own deadline (real time, the controller produces SYNC;
+ * then ctrl_tick() also transmits it). See firmware/proto/README.md for the frame flow.
+ *
+ * Tick k (SYNC counter k, previous tick's counter p; p = 0 before the first tick):
+ *   1. pending commands (CTRL_CMD) are applied in arrival order;
+ *   2. inputs are fresh when they echo p (they answer the previous SYNC): the servo states of the
+ *      watched servos, and every teacher bank the CPG's joints need. A watched servo that was seen
+ *      once and is not fresh for `watchdog_ticks` ticks trips the watchdog: the gait stops (the CPG
+ *      is not ticked), the last posture is held (same targets, hold bit set), EMCY 0x8250 is sent,
+ *      and only CTRL_CMD resume releases it;
+ *   3. cpg_tick() with the teacher sample (or none), outputs clamped to the joint limits;
+ *   4. SERVO_CMD to all 22 servos, [heartbeat], [EMCY], CTRL_DIAG, CTRL_STATUS (always the last
+ *      frame of a tick), [SYNC k when the controller is the SYNC producer].
+ * Deterministic: the same frames in the same order give the same transmitted frames.
+ *
+ * Q formats: CPG values are Q4.27 rad (fix.h); bus values are int16 1e-4 rad (proto.h).
+ */
+#ifndef CTRL_APP_H
+#define CTRL_APP_H
+
+#include <stdint.h>
+#include "cpg.h"
+#include "port.h"
+#include "proto.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+#define CTRL_OK 0
+#define CTRL_E_NULL (-1)
+#define CTRL_E_CONFIG (-2) /* bad ctrl_config_t field */
+#define CTRL_E_CPG (-3)    /* cpg_init refused the derived configuration */
+
+#define CTRL_CMD_QUEUE 8u
+/* frames of one tick: 22 servo targets, heartbeat, EMCY, NMT, diag, status, SYNC */
+#define CTRL_TX_MAX (PROTO_N_SERVOS + 6u)
+
+/* ctrl_on_frame() results */
+#define CTRL_RX_NONE 0      /* latched or ignored */
+#define CTRL_RX_SYNC 1      /* a new SYNC: call ctrl_tick(c, counter) (lockstep) */
+#define CTRL_RX_SYNC_DUP 2  /* the last tick's SYNC again: call ctrl_retransmit() (lockstep) */
+#define CTRL_RX_MALFORMED 3 /* counted and ignored */
+
+typedef struct {
+    uint8_t layout;                 /* cpg_layout_t */
+    uint8_t n_joints;               /* joints the CPG drives, 1..min(CPG_MAX_JOINTS, 22) */
+    uint8_t joint[PROTO_N_SERVOS];  /* canonical joint index 0..21 of CPG joint i, distinct */
+    uint8_t rhythm_joint;           /* two-layer: CPG joint whose teacher forces the rhythm */
+    uint8_t produce_sync;           /* 1: ctrl_tick() transmits SYNC (real-time mode) */
+    uint32_t tick_us;               /* 1000..100000, a multiple of 1000 (1 ms oscillator steps) */
+    uint32_t watch_mask;            /* bit j: watch the state of servo j (canonical index) */
+    uint16_t watchdog_ticks;        /* 1..1000 */
+    uint16_t heartbeat_ticks;       /* controller heartbeat period in ticks, 0 = none */
+    int16_t home[PROTO_N_SERVOS];   /* posture before the CPG runs and for joints it does not
+                                       drive, 1e-4 rad, inside the limits */
+} ctrl_config_t;
+
+typedef struct {
+    uint32_t rx_frames, rx_malformed, rx_lost, rx_duplicate, rx_foreign;
+    uint32_t tx_errors, ticks, watchdog_trips, commands, commands_failed, emcy_rx;
+} ctrl_counters_t;
+
+typedef struct {
+    ctrl_config_t cfg;
+    const port_t *port;
+    cpg_t cpg;
+    cpg_params_t params;            /* scratch for store/load */
+    fix_ctx_t fx;                   /* the application's own conversions (overflow counted) */
+    uint8_t started;                /* a tick has run */
+    uint8_t counter;                /* SYNC counter of the last tick, 0 before the first */
+    uint8_t hold;                   /* posture held (watchdog or hold command) */
+    uint8_t cpg_active;             /* the CPG has left IDLE once: its outputs drive the joints */
+    uint8_t teach_banks;            /* bit b: bank b holds a CPG joint */
+    uint8_t teach_ever;             /* a teacher frame has been seen */
+    /* latched inputs */
+    proto_servo_state_t servo[PROTO_N_SERVOS];
+    uint8_t servo_seen[PROTO_N_SERVOS];
+    uint16_t stale[PROTO_N_SERVOS];
+    int16_t teach[PROTO_N_SERVOS];
+    uint8_t teach_counter[PROTO_TEACH_BANKS];
+    uint8_t teach_valid[PROTO_TEACH_BANKS];
+    proto_vec3_t gyro, accel;
+    proto_foot_t foot[2];
+    proto_ctrl_cmd_t cmdq[CTRL_CMD_QUEUE];
+    uint8_t n_cmd;
+    /* outputs */
+    int16_t target[PROTO_N_SERVOS]; /* last commanded posture, 1e-4 rad */
+    int32_t teach_q27[CPG_MAX_JOINTS];
+    int32_t out_q27[CPG_MAX_JOINTS];
+    proto_frame_t tx[CTRL_TX_MAX];  /* the last tick's frames (for ctrl_retransmit) */
+    uint8_t n_tx;
+    uint8_t pending_emcy;           /* EMCY queued for the next tick: 1 trip, 2 reset */
+    uint8_t emcy_info;
+    ctrl_counters_t n;
+} ctrl_t;
+
+/* Defaults: two-layer CPG on the six pitch joints (rlj3 rlj4 rlj5 llj3 llj4 llj5, rhythm from
+ * rlj3), 20 ms tick, all 22 servos watched, watchdog 3 ticks, heartbeat every 50 ticks, home 0. */
+void ctrl_default_config(ctrl_config_t *cfg);
+/* Validates cfg, initialises c (IDLE, posture = home). port must outlive c. */
+int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port);
+/* Boot: transmits the boot-up message (heartbeat state 0). */
+void ctrl_boot(ctrl_t *c);
+/* Pre-operational heartbeat while waiting for the first SYNC (lockstep). */
+void ctrl_heartbeat_preop(ctrl_t *c);
+/* One received frame. Returns CTRL_RX_*; for CTRL_RX_SYNC / _DUP *sync_counter is set. */
+int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter);
+/* One tick for SYNC counter `counter` (1..240). Returns the CPG mode (>= 0) or a negative code. */
+int ctrl_tick(ctrl_t *c, uint8_t counter);
+/* The counter the next tick will carry when the controller produces SYNC. */
+uint8_t ctrl_next_counter(const ctrl_t *c);
+/* Transmits the last tick's frames again (answer to a repeated SYNC; no new tick). */
+void ctrl_retransmit(ctrl_t *c);
+/* Applies one command now (the host's command line uses it before the first tick). */
+int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg);
+
+#ifdef __cplusplus
+}
+#endif
+#endif /* CTRL_APP_H */

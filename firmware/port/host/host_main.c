@@ -1,0 +1,624 @@
+/*
+ * host_main.c - cpgwalk-fw, the controller firmware as a Linux process.
+ *
+ *   cpgwalk-fw [--bus socketcan|udp] [--channel NAME] [--lockstep] [options]   (see --help)
+ *
+ * Real time (default): the controller is the SYNC producer; it ticks at absolute deadlines
+ * (clock_nanosleep on CLOCK_MONOTONIC, no drift) and transmits SYNC after each tick's targets.
+ * If the servos stop answering, the application's watchdog holds the posture and sends EMCY; the
+ * process keeps running, as a controller on a robot would.
+ *
+ * Lockstep (--lockstep): the simulator side is the SYNC producer and owns time; the controller
+ * ticks once per new SYNC and answers with its frames, STATUS last. Before the first SYNC it
+ * sends its boot-up message and a pre-operational heartbeat every 100 ms; no SYNC within
+ * --connect-timeout-ms, or none for --peer-timeout-ms after the first: a one-line error and exit
+ * status 3. A repeated SYNC gets the same answer again (no second tick). Nothing here measures
+ * wall time into the controller: the same SYNC stream gives the same frames.
+ *
+ * Logs go to stderr, one line each. SIGINT/SIGTERM end the run cleanly (status 0) with a summary.
+ * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost, 4 bus error.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <getopt.h>
+#include <limits.h>
+#include <poll.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "ctrl_app.h"
+#include "host_bus.h"
+#include "port.h"
+#include "proto.h"
+
+#define PROG "cpgwalk-fw"
+#define EXIT_USAGE 2
+#define EXIT_PEER 3
+#define EXIT_BUS 4
+#define PREOP_HB_NS 100000000LL
+
+static volatile sig_atomic_t g_stop; /* the one global: a signal handler needs it */
+
+static void on_signal(int sig) { g_stop = sig; }
+
+typedef struct {
+    host_bus_t bus;
+    const char *nv_dir;
+    int verbose;
+    uint64_t tick_no; /* for log lines */
+    uint32_t tx_fail_logged;
+} host_t;
+
+static int64_t now_ns(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+}
+
+static struct timespec ts_of(int64_t ns)
+{
+    struct timespec ts;
+    ts.tv_sec = (time_t)(ns / 1000000000LL);
+    ts.tv_nsec = (long)(ns % 1000000000LL);
+    return ts;
+}
+
+static void say(const char *level, const char *fmt, ...)
+{
+    va_list ap;
+    char line[512];
+    va_start(ap, fmt);
+    vsnprintf(line, sizeof line, fmt, ap);
+    va_end(ap);
+    fprintf(stderr, PROG ": %s: %s\n", level, line);
+}
+
+/* ---- port.h for the host ---- */
+static uint64_t port_now_us(void *user)
+{
+    (void)user;
+    return (uint64_t)(now_ns() / 1000);
+}
+
+static int port_can_tx(void *user, const proto_frame_t *f)
+{
+    host_t *h = (host_t *)user;
+    if (host_bus_send(&h->bus, f) == 0)
+        return PORT_OK;
+    if (h->tx_fail_logged++ < 5u)
+        say("warn", "transmit of id 0x%03X failed: %s", (unsigned)f->id, strerror(errno));
+    return PORT_E_IO;
+}
+
+static void port_log(void *user, int level, const char *event, int32_t a, int32_t b)
+{
+    host_t *h = (host_t *)user;
+    static const char *const names[] = {"debug", "info", "warn", "error"};
+    if (level < PORT_LOG_INFO && !h->verbose)
+        return;
+    say(names[level & 3], "tick %llu: %s: a=%ld b=%ld", (unsigned long long)h->tick_no, event,
+        (long)a, (long)b);
+}
+
+static int nv_path(const host_t *h, unsigned slot, char *buf, size_t n, const char *suffix)
+{
+    int k = snprintf(buf, n, "%s/cpg_params_%u.bin%s", h->nv_dir, slot, suffix);
+    return k > 0 && (size_t)k < n ? 0 : -1;
+}
+
+/* atomic store: write a temporary file, fsync, rename over the old one */
+static int port_nv_write(void *user, unsigned slot, const uint8_t *data, uint32_t len)
+{
+    host_t *h = (host_t *)user;
+    char tmp[PATH_MAX], dst[PATH_MAX];
+    size_t off = 0u;
+    int fd;
+    if (h->nv_dir == NULL)
+        return PORT_E_NOSTORE;
+    if (slot > 3u || nv_path(h, slot, dst, sizeof dst, "") < 0 ||
+        nv_path(h, slot, tmp, sizeof tmp, ".tmp") < 0)
+        return PORT_E_IO;
+    fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+    if (fd < 0) {
+        say("error", "store: cannot create %s: %s", tmp, strerror(errno));
+        return PORT_E_IO;
+    }
+    while (off < len) {
+        ssize_t w = write(fd, data + off, len - off);
+        if (w <= 0) {
+            say("error", "store: cannot write %s: %s", tmp, strerror(errno));
+            close(fd);
+            unlink(tmp);
+            return PORT_E_IO;
+        }
+        off += (size_t)w;
+    }
+    if (fsync(fd) < 0 || close(fd) < 0 || rename(tmp, dst) < 0) {
+        say("error", "store: cannot commit %s: %s", dst, strerror(errno));
+        unlink(tmp);
+        return PORT_E_IO;
+    }
+    say("info", "stored learned parameters in %s (%u bytes)", dst, (unsigned)len);
+    return PORT_OK;
+}
+
+static int port_nv_read(void *user, unsigned slot, uint8_t *data, uint32_t len)
+{
+    host_t *h = (host_t *)user;
+    char src[PATH_MAX];
+    struct stat st;
+    size_t off = 0u;
+    int fd;
+    if (h->nv_dir == NULL)
+        return PORT_E_NOSTORE;
+    if (slot > 3u || nv_path(h, slot, src, sizeof src, "") < 0)
+        return PORT_E_IO;
+    fd = open(src, O_RDONLY | O_CLOEXEC);
+    if (fd < 0) {
+        say("error", "load: cannot open %s: %s", src, strerror(errno));
+        return PORT_E_IO;
+    }
+    if (fstat(fd, &st) < 0 || st.st_size != (off_t)len) {
+        say("error", "load: %s has %lld bytes, expected %u", src, (long long)st.st_size, (unsigned)len);
+        close(fd);
+        return PORT_E_SIZE;
+    }
+    while (off < len) {
+        ssize_t r = read(fd, data + off, len - off);
+        if (r <= 0) {
+            close(fd);
+            return PORT_E_IO;
+        }
+        off += (size_t)r;
+    }
+    close(fd);
+    return PORT_OK;
+}
+
+/* ---- options ---- */
+typedef struct {
+    int bus_kind;
+    const char *channel;
+    unsigned udp_port;
+    int lockstep;
+    long ticks;
+    long peer_timeout_ms, connect_timeout_ms;
+    int learn;
+    int load_slot;
+    int verbose;
+    const char *nv_dir;
+    ctrl_config_t cfg;
+} opts_t;
+
+static void usage(FILE *to)
+{
+    fprintf(to,
+        "usage: " PROG " [options]\n"
+        "The cpgwalk controller (CPG firmware) on a CAN bus, as a host process.\n\n"
+        "  --bus socketcan|udp      transport (default socketcan)\n"
+        "  --channel NAME           SocketCAN interface (default vcan0) or IPv4 multicast group\n"
+        "                           of python-can's udp_multicast bus (default " HOST_BUS_UDP_GROUP ")\n"
+        "  --port N                 UDP port (default %u)\n"
+        "  --lockstep               tick on the simulator's SYNC instead of the real-time clock\n"
+        "  --tick-ms N              controller tick, 1..100 ms (default 20)\n"
+        "  --ticks N                stop after N ticks (default 0: until SIGINT/SIGTERM)\n"
+        "  --peer-timeout-ms N      lockstep: no SYNC for N ms after the first = peer lost (default 1000)\n"
+        "  --connect-timeout-ms N   lockstep: no first SYNC within N ms = no peer (default 10000)\n"
+        "  --joints LIST            joints the CPG drives, comma separated SimSpark names\n"
+        "                           (default rlj3,rlj4,rlj5,llj3,llj4,llj5)\n"
+        "  --rhythm NAME            joint whose teacher sets the rhythm (default: the first)\n"
+        "  --layout two-layer|per-joint   CPG layout (default two-layer)\n"
+        "  --watch all|none|LIST    servos whose state frames the watchdog watches (default all)\n"
+        "  --watchdog-ticks N       ticks without servo state before the posture is held (default 3)\n"
+        "  --heartbeat-ticks N      controller heartbeat period in ticks, 0 = off (default 50)\n"
+        "  --nv-dir DIR             where store/load commands keep learned parameters\n"
+        "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
+        "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
+        "  -v, --verbose            debug log lines\n"
+        "  -h, --help               this text\n"
+        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
+        HOST_BUS_UDP_PORT);
+}
+
+static int parse_long(const char *opt, const char *s, long lo, long hi, long *out)
+{
+    char *end;
+    long v;
+    errno = 0;
+    v = strtol(s, &end, 10);
+    if (errno != 0 || end == s || *end != '\0' || v < lo || v > hi) {
+        say("error", "option %s: '%s' is not an integer in %ld..%ld", opt, s, lo, hi);
+        return -1;
+    }
+    *out = v;
+    return 0;
+}
+
+/* comma-separated joint names -> canonical indices; returns the count or -1 */
+static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned max)
+{
+    char buf[256], *tok, *save = NULL;
+    unsigned n = 0u, k;
+    if (strlen(s) >= sizeof buf) {
+        say("error", "option %s: list too long", opt);
+        return -1;
+    }
+    strcpy(buf, s);
+    for (tok = strtok_r(buf, ",", &save); tok != NULL; tok = strtok_r(NULL, ",", &save)) {
+        int j = proto_joint_index(tok);
+        if (j < 0) {
+            say("error", "option %s: unknown joint '%s' (SimSpark names hj1 hj2 raj1-4 laj1-4 rlj1-6 llj1-6)", opt, tok);
+            return -1;
+        }
+        for (k = 0u; k < n; k++)
+            if (out[k] == (uint8_t)j) {
+                say("error", "option %s: joint '%s' given twice", opt, tok);
+                return -1;
+            }
+        if (n >= max) {
+            say("error", "option %s: more than %u joints", opt, max);
+            return -1;
+        }
+        out[n++] = (uint8_t)j;
+    }
+    if (n == 0u) {
+        say("error", "option %s: no joint given", opt);
+        return -1;
+    }
+    return (int)n;
+}
+
+static int parse_opts(int argc, char **argv, opts_t *o)
+{
+    enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_HB, O_NV, O_LEARN, O_LOAD };
+    static const struct option longs[] = {
+        {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
+        {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
+        {"tick-ms", required_argument, 0, O_TICK}, {"ticks", required_argument, 0, O_TICKS},
+        {"peer-timeout-ms", required_argument, 0, O_PEER},
+        {"connect-timeout-ms", required_argument, 0, O_CONNECT},
+        {"joints", required_argument, 0, O_JOINTS}, {"rhythm", required_argument, 0, O_RHYTHM},
+        {"layout", required_argument, 0, O_LAYOUT}, {"watch", required_argument, 0, O_WATCH},
+        {"watchdog-ticks", required_argument, 0, O_WDT},
+        {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
+        {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
+        {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
+    const char *rhythm = NULL;
+    long v;
+    int c, n;
+    uint8_t list[PROTO_N_SERVOS];
+
+    memset(o, 0, sizeof *o);
+    o->bus_kind = HOST_BUS_SOCKETCAN;
+    o->udp_port = HOST_BUS_UDP_PORT;
+    o->peer_timeout_ms = 1000;
+    o->connect_timeout_ms = 10000;
+    o->load_slot = -1;
+    ctrl_default_config(&o->cfg);
+    opterr = 0;
+    while ((c = getopt_long(argc, argv, "vh", longs, NULL)) != -1) {
+        switch (c) {
+        case O_BUS:
+            if (strcmp(optarg, "socketcan") == 0)
+                o->bus_kind = HOST_BUS_SOCKETCAN;
+            else if (strcmp(optarg, "udp") == 0)
+                o->bus_kind = HOST_BUS_UDP;
+            else {
+                say("error", "option --bus: '%s' is not socketcan or udp", optarg);
+                return -1;
+            }
+            break;
+        case O_CHANNEL: o->channel = optarg; break;
+        case O_PORT:
+            if (parse_long("--port", optarg, 1, 65535, &v) < 0) return -1;
+            o->udp_port = (unsigned)v;
+            break;
+        case O_LOCKSTEP: o->lockstep = 1; break;
+        case O_TICK:
+            if (parse_long("--tick-ms", optarg, 1, 100, &v) < 0) return -1;
+            o->cfg.tick_us = (uint32_t)v * 1000u;
+            break;
+        case O_TICKS:
+            if (parse_long("--ticks", optarg, 0, LONG_MAX, &v) < 0) return -1;
+            o->ticks = v;
+            break;
+        case O_PEER:
+            if (parse_long("--peer-timeout-ms", optarg, 10, 600000, &v) < 0) return -1;
+            o->peer_timeout_ms = v;
+            break;
+        case O_CONNECT:
+            if (parse_long("--connect-timeout-ms", optarg, 10, 600000, &v) < 0) return -1;
+            o->connect_timeout_ms = v;
+            break;
+        case O_JOINTS:
+            n = parse_joints("--joints", optarg, o->cfg.joint, CPG_MAX_JOINTS < PROTO_N_SERVOS ? CPG_MAX_JOINTS : PROTO_N_SERVOS);
+            if (n < 0) return -1;
+            o->cfg.n_joints = (uint8_t)n;
+            break;
+        case O_RHYTHM: rhythm = optarg; break;
+        case O_LAYOUT:
+            if (strcmp(optarg, "two-layer") == 0)
+                o->cfg.layout = (uint8_t)CPG_LAYOUT_TWO_LAYER;
+            else if (strcmp(optarg, "per-joint") == 0)
+                o->cfg.layout = (uint8_t)CPG_LAYOUT_PER_JOINT;
+            else {
+                say("error", "option --layout: '%s' is not two-layer or per-joint", optarg);
+                return -1;
+            }
+            break;
+        case O_WATCH:
+            if (strcmp(optarg, "all") == 0)
+                o->cfg.watch_mask = (1u << PROTO_N_SERVOS) - 1u;
+            else if (strcmp(optarg, "none") == 0)
+                o->cfg.watch_mask = 0u;
+            else {
+                int k;
+                n = parse_joints("--watch", optarg, list, PROTO_N_SERVOS);
+                if (n < 0) return -1;
+                o->cfg.watch_mask = 0u;
+                for (k = 0; k < n; k++)
+                    o->cfg.watch_mask |= 1u << list[k];
+            }
+            break;
+        case O_WDT:
+            if (parse_long("--watchdog-ticks", optarg, 1, 1000, &v) < 0) return -1;
+            o->cfg.watchdog_ticks = (uint16_t)v;
+            break;
+        case O_HB:
+            if (parse_long("--heartbeat-ticks", optarg, 0, 65535, &v) < 0) return -1;
+            o->cfg.heartbeat_ticks = (uint16_t)v;
+            break;
+        case O_NV: o->nv_dir = optarg; break;
+        case O_LEARN: o->learn = 1; break;
+        case O_LOAD:
+            if (parse_long("--load", optarg, 0, 3, &v) < 0) return -1;
+            o->load_slot = (int)v;
+            break;
+        case 'v': o->verbose = 1; break;
+        case 'h': usage(stdout); exit(0);
+        default:
+            say("error", "unknown option or missing argument: %s (see --help)", argv[optind - 1]);
+            return -1;
+        }
+    }
+    if (optind < argc) {
+        say("error", "unexpected argument '%s' (see --help)", argv[optind]);
+        return -1;
+    }
+    if (o->channel == NULL)
+        o->channel = o->bus_kind == HOST_BUS_UDP ? HOST_BUS_UDP_GROUP : "vcan0";
+    if (rhythm != NULL) {
+        int j = proto_joint_index(rhythm), k, found = -1;
+        for (k = 0; k < o->cfg.n_joints; k++)
+            if (o->cfg.joint[k] == (uint8_t)j)
+                found = k;
+        if (found < 0) {
+            say("error", "option --rhythm: '%s' is not one of the --joints", rhythm);
+            return -1;
+        }
+        o->cfg.rhythm_joint = (uint8_t)found;
+    }
+    if ((o->learn || o->load_slot >= 0) && (o->learn && o->load_slot >= 0)) {
+        say("error", "options --learn and --load exclude each other");
+        return -1;
+    }
+    if (o->load_slot >= 0 && o->nv_dir == NULL) {
+        say("error", "option --load needs --nv-dir");
+        return -1;
+    }
+    o->cfg.produce_sync = (uint8_t)(o->lockstep ? 0u : 1u);
+    return 0;
+}
+
+/* ---- the loops ---- */
+typedef struct {
+    long ticks;
+    uint64_t overruns;
+    int64_t max_late_ns;
+} run_stats_t;
+
+/* drain every pending frame; in lockstep tick on each new SYNC. Returns -1 on a bus error. */
+static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t *rs, int64_t *last_sync)
+{
+    proto_frame_t f;
+    uint8_t counter = 0u;
+    int r, ev;
+    while ((r = host_bus_recv(&h->bus, &f)) != 0) {
+        if (r < 0) {
+            say("error", "bus receive failed: %s", strerror(errno));
+            return -1;
+        }
+        ev = ctrl_on_frame(c, &f, &counter);
+        if (!lockstep)
+            continue;
+        if (ev == CTRL_RX_SYNC) {
+            h->tick_no = (uint64_t)rs->ticks + 1u;
+            if (ctrl_tick(c, counter) < 0)
+                say("error", "tick %ld failed", rs->ticks + 1);
+            rs->ticks++;
+            *last_sync = now_ns();
+            if (max_ticks > 0 && rs->ticks >= max_ticks)
+                return 1;
+        } else if (ev == CTRL_RX_SYNC_DUP) {
+            ctrl_retransmit(c); /* the peer did not get our answer: same answer, no new tick */
+            *last_sync = now_ns();
+        }
+    }
+    return 0;
+}
+
+static int wait_fd(int fd, int64_t until_ns)
+{
+    struct pollfd p;
+    struct timespec ts;
+    int64_t left = until_ns - now_ns();
+    if (left < 0)
+        left = 0;
+    ts = ts_of(left);
+    p.fd = fd;
+    p.events = POLLIN;
+    p.revents = 0;
+    return ppoll(&p, 1, &ts, NULL);
+}
+
+static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
+{
+    const int64_t t0 = now_ns();
+    int64_t last_sync = 0, next_hb = t0 + PREOP_HB_NS;
+    int r;
+    while (!g_stop) {
+        int64_t until = c->started ? last_sync + o->peer_timeout_ms * 1000000LL
+                                   : (next_hb < t0 + o->connect_timeout_ms * 1000000LL
+                                          ? next_hb : t0 + o->connect_timeout_ms * 1000000LL);
+        if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
+            say("error", "poll failed: %s", strerror(errno));
+            return EXIT_BUS;
+        }
+        r = drain(h, c, 1, o->ticks, rs, &last_sync);
+        if (r < 0)
+            return EXIT_BUS;
+        if (r > 0)
+            return 0;
+        if (g_stop)
+            break;
+        if (!c->started) {
+            int64_t now = now_ns();
+            if (now - t0 >= o->connect_timeout_ms * 1000000LL) {
+                say("error", "no SYNC from the simulator side within %ld ms on %s (lockstep): is it running on the same bus?",
+                    o->connect_timeout_ms, o->channel);
+                return EXIT_PEER;
+            }
+            if (now >= next_hb) {
+                ctrl_heartbeat_preop(c);
+                next_hb = now + PREOP_HB_NS;
+            }
+        } else if (now_ns() - last_sync >= o->peer_timeout_ms * 1000000LL) {
+            say("error", "peer lost: no SYNC for %ld ms after tick %ld (SYNC counter %u) on %s (lockstep)",
+                o->peer_timeout_ms, rs->ticks, (unsigned)c->counter, o->channel);
+            return EXIT_PEER;
+        }
+    }
+    return 0;
+}
+
+static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
+{
+    const int64_t tick = (int64_t)o->cfg.tick_us * 1000LL;
+    int64_t deadline = now_ns() + tick, last_sync = 0;
+    struct timespec ts;
+    while (!g_stop) {
+        /* take frames until the deadline, then sleep to it exactly (absolute, no drift) */
+        while (!g_stop && now_ns() < deadline) {
+            if (wait_fd(h->bus.fd, deadline) < 0 && errno != EINTR) {
+                say("error", "poll failed: %s", strerror(errno));
+                return EXIT_BUS;
+            }
+            if (drain(h, c, 0, 0, rs, &last_sync) < 0)
+                return EXIT_BUS;
+        }
+        if (g_stop)
+            break;
+        ts = ts_of(deadline);
+        while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
+        }
+        h->tick_no = (uint64_t)rs->ticks + 1u;
+        if (ctrl_tick(c, ctrl_next_counter(c)) < 0)
+            say("error", "tick %ld failed", rs->ticks + 1);
+        rs->ticks++;
+        {
+            int64_t late = now_ns() - deadline;
+            if (late > rs->max_late_ns)
+                rs->max_late_ns = late;
+            if (late > tick) { /* missed whole periods: count them and re-anchor */
+                rs->overruns += (uint64_t)(late / tick);
+                deadline += (late / tick) * tick;
+            }
+        }
+        deadline += tick;
+        if (o->ticks > 0 && rs->ticks >= o->ticks)
+            break;
+    }
+    return 0;
+}
+
+int main(int argc, char **argv)
+{
+    static ctrl_t ctrl; /* static storage, as on the target: no heap */
+    static host_t host;
+    opts_t o;
+    port_t port;
+    run_stats_t rs;
+    struct sigaction sa;
+    char err[256];
+    int rc, status;
+
+    if (parse_opts(argc, argv, &o) < 0)
+        return EXIT_USAGE;
+    host.nv_dir = o.nv_dir;
+    host.verbose = o.verbose;
+    memset(&port, 0, sizeof port);
+    port.user = &host;
+    port.now_us = port_now_us;
+    port.can_tx = port_can_tx;
+    port.log = port_log;
+    port.nv_write = port_nv_write;
+    port.nv_read = port_nv_read;
+
+    rc = ctrl_init(&ctrl, &o.cfg, &port);
+    if (rc != CTRL_OK) {
+        say("error", "controller configuration refused (code %d): check --joints/--tick-ms/--layout", rc);
+        return EXIT_USAGE;
+    }
+    if (o.learn && ctrl_command(&ctrl, PROTO_CMD_LEARN, 0u) != CTRL_OK)
+        return EXIT_USAGE;
+    if (o.load_slot >= 0 && (ctrl_command(&ctrl, PROTO_CMD_LOAD, (uint8_t)o.load_slot) != CTRL_OK ||
+                             ctrl_command(&ctrl, PROTO_CMD_FREE_RUN, 0u) != CTRL_OK)) {
+        say("error", "cannot load learned parameters from slot %d of %s", o.load_slot, o.nv_dir);
+        return EXIT_USAGE;
+    }
+    rc = o.bus_kind == HOST_BUS_UDP ? host_bus_open_udp(&host.bus, o.channel, o.udp_port, err, sizeof err)
+                                    : host_bus_open_socketcan(&host.bus, o.channel, err, sizeof err);
+    if (rc < 0) {
+        say("error", "%s", err);
+        return EXIT_BUS;
+    }
+
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = on_signal; /* no SA_RESTART: ppoll/clock_nanosleep return EINTR */
+    sigemptyset(&sa.sa_mask);
+    sigaction(SIGINT, &sa, NULL);
+    sigaction(SIGTERM, &sa, NULL);
+    signal(SIGPIPE, SIG_IGN);
+
+    say("info", "%s on %s %s%s, tick %u ms, %u CPG joints, watchdog %u ticks",
+        o.lockstep ? "lockstep" : "real time", o.bus_kind == HOST_BUS_UDP ? "udp" : "socketcan",
+        o.channel, o.bus_kind == HOST_BUS_UDP ? " (loopback, TTL 0)" : "",
+        (unsigned)(o.cfg.tick_us / 1000u), (unsigned)o.cfg.n_joints, (unsigned)o.cfg.watchdog_ticks);
+    ctrl_boot(&ctrl);
+    memset(&rs, 0, sizeof rs);
+    status = o.lockstep ? run_lockstep(&host, &ctrl, &o, &rs) : run_realtime(&host, &ctrl, &o, &rs);
+    if (g_stop)
+        say("info", "stopped by %s", g_stop == SIGINT ? "SIGINT" : "SIGTERM");
+    say("info",
+        "summary: ticks=%ld rx=%lu malformed=%lu lost=%lu duplicate=%lu foreign=%lu emcy_rx=%lu "
+        "tx_errors=%lu watchdog_trips=%lu commands=%lu commands_failed=%lu overruns=%llu "
+        "max_late_us=%lld wire_errors=%lu own_dropped=%lu",
+        rs.ticks, (unsigned long)ctrl.n.rx_frames, (unsigned long)ctrl.n.rx_malformed,
+        (unsigned long)ctrl.n.rx_lost, (unsigned long)ctrl.n.rx_duplicate,
+        (unsigned long)ctrl.n.rx_foreign, (unsigned long)ctrl.n.emcy_rx,
+        (unsigned long)ctrl.n.tx_errors, (unsigned long)ctrl.n.watchdog_trips,
+        (unsigned long)ctrl.n.commands, (unsigned long)ctrl.n.commands_failed,
+        (unsigned long long)rs.overruns, (long long)(rs.max_late_ns / 1000),
+        (unsigned long)host.bus.wire_errors, (unsigned long)host.bus.own_dropped);
+    host_bus_close(&host.bus);
+    return status;
+}

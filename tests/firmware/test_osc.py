@@ -1,0 +1,114 @@
+"""The adaptive Matsuoka oscillator: its free frequency against the closed form, and the paper's
+figure-2 experiment in the one-oscillator-per-joint layout."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from teachers.firmware import default_config, from_q27, run, to_q27
+from tests.firmware.plots import plot_figure2
+from tests.firmware.walk_teacher import output_frequency
+
+OMEGA_TAU1 = 0.70431  # DESIGN.md: free oscillation omega = 0.70431 / tau1 (beta = w = 2.5, tau2 = 2 tau1)
+
+
+def per_joint_cpg(core, tick_us: int, substeps: int, tau1: float):
+    ffi, lib = core
+    cfg = default_config(ffi, lib, 1, "per_joint")
+    cfg.tick_us, cfg.substeps = tick_us, substeps
+    cfg.tau1_q27 = int(to_q27(tau1))
+    cfg.lim_lo_q27[0], cfg.lim_hi_q27[0] = int(to_q27(-8.0)), int(to_q27(8.0))  # y itself, unclipped
+    c = ffi.new("cpg_t *")
+    assert lib.cpg_init(c, cfg) == lib.CPG_OK
+    assert lib.cpg_learn(c) == lib.CPG_OK
+    return c
+
+
+@pytest.mark.parametrize("tau1", [0.05, 0.1, 0.3, 1.0])
+def test_free_frequency_matches_closed_form(core, tau1):
+    """No teacher (F = 0): the oscillator runs at its natural frequency. 0.1 ms steps keep the
+    Euler shift (O(h), h = dt/tau1 <= 0.002) under 0.2 %."""
+    ffi, lib = core
+    c = per_joint_cpg(core, 1000, 10, tau1)
+    period = 2 * np.pi * tau1 / OMEGA_TAU1
+    n = int(round((12 * period + 5 * tau1) / 1e-3))
+    out, _ = run(ffi, lib, c, None, n_ticks=n)
+    y = out[int(5 * tau1 / 1e-3):, 0]  # past the start-up transient
+    omega = 2 * np.pi * output_frequency(y, 1e-3)
+    assert omega * tau1 == pytest.approx(OMEGA_TAU1, rel=2e-3)
+    st = ffi.new("cpg_status_t *")
+    lib.cpg_get_status(c, st)
+    assert st.h_q27 == c.h0_q27  # no teacher: the frequency state did not move
+    assert st.missed == n
+
+
+def test_figure2_learns_5_rad_s_and_keeps_it(core):
+    """Paper figure 2: tau1(0) = 0.3, beta = w = 2.5, u0 = 5, teacher sin 5t. K halves whenever
+    the cycle-mean tau1 is stationary; below k_min tau1 freezes, then F = 0 (FREE)."""
+    ffi, lib = core
+    c = per_joint_cpg(core, 10000, 10, 0.3)  # 10 ms tick, 1 ms oscillator steps
+    dt = 0.01
+    t = np.arange(int(300 / dt)) * dt
+    st = ffi.new("cpg_status_t *")
+    lib.cpg_get_status(c, st)
+    omega0 = OMEGA_TAU1 / 0.3
+    out, mode = run(ffi, lib, c, np.sin(5 * t)[:, None])
+    assert set(np.unique(mode)) == {1, 2, 3}
+    i_free = int(np.argmax(mode == 3))
+    assert np.all(np.diff(mode.astype(int)) >= 0)  # LEARNING -> LOCKED -> FREE, never back
+    lib.cpg_get_status(c, st)
+    assert st.k_q27 == 0 and st.teacher_needed == 0
+    learned = st.omega_q16 / 65536
+    assert abs(learned / 5.0 - 1) < 0.005, f"learned {learned} rad/s (started at {omega0:.3f})"
+    tau1 = st.tau1_q27 / 2**27
+    assert 0.13 < tau1 < 0.15  # 0.70431 / 5 = 0.141, shifted a little by the Euler step
+    # 60 s after F = 0: frequency from the output's own crossings, in 10 s windows
+    free = out[i_free:, 0]
+    assert len(free) * dt >= 60
+    for w in range(6):
+        seg = free[int(w * 10 / dt): int((w + 1) * 10 / dt)]
+        omega = 2 * np.pi * output_frequency(seg, dt)
+        assert abs(omega / 5.0 - 1) < 0.005, f"window {w}: {omega} rad/s"
+    plot_figure2("figure2.png", t, np.sin(5 * t), out[:, 0], i_free)
+    print(f"figure 2: teacher off at {t[i_free]:.1f} s, learned omega {learned:.5f} rad/s, "
+          f"free-run omega {2 * np.pi * output_frequency(free[: int(60 / dt)], dt):.5f} rad/s")
+
+
+def test_per_joint_layout_learns_each_joints_own_frequency(core):
+    """The paper's layout with two joints at different frequencies: each oscillator learns its
+    own (status per joint), and both keep it after F = 0."""
+    ffi, lib = core
+    cfg = default_config(ffi, lib, 2, "per_joint")
+    cfg.tick_us, cfg.substeps = 10000, 10
+    c = ffi.new("cpg_t *")
+    assert lib.cpg_init(c, cfg) == 0 and lib.cpg_learn(c) == 0
+    dt = 0.01
+    t = np.arange(int(400 / dt)) * dt
+    _, mode = run(ffi, lib, c, np.stack([np.sin(5 * t), 0.8 * np.sin(3 * t + 1)], axis=1))
+    assert mode[-1] == 3
+    st = ffi.new("cpg_status_t *")
+    for j, want in ((0, 5.0), (1, 3.0)):
+        assert lib.cpg_get_joint_status(c, j, st) == 0
+        assert abs(st.omega_q16 / 65536 / want - 1) < 0.005
+        assert st.k_q27 == 0
+    assert lib.cpg_get_joint_status(c, 2, st) == lib.CPG_E_JOINTS
+
+
+def test_crossing_detector_measures_period_and_cycle_mean(core):
+    """cpg_osc_cross_update on a sampled sine of a known, non-integer period: the interpolated
+    period (in steps) and the cycle mean of the h fed alongside."""
+    ffi, lib = core
+    fx = ffi.new("fix_ctx_t *")
+    x = ffi.new("cpg_osc_cross_t *")
+    period = 137.37
+    lib.cpg_osc_cross_init(x, int(to_q27(np.sin(-0.3))))
+    periods, means = [], []
+    for n in range(1, 3000):
+        y = np.sin(2 * np.pi * n / period - 0.3)
+        h = 0.01 + 0.001 * np.sin(2 * np.pi * n / period)  # cycle mean 0.01
+        if lib.cpg_osc_cross_update(x, fx, int(to_q27(y)), int(to_q27(h))) and x.period_q16 > 0:
+            periods.append(x.period_q16 / 65536)
+            means.append(x.h_mean_q27 / 2**27)
+    assert len(periods) >= 19
+    assert np.max(np.abs(np.array(periods) - period)) < 0.01  # linear interpolation of a sine
+    assert np.max(np.abs(np.array(means) - 0.01)) < 1e-5
