@@ -288,9 +288,9 @@ $(CM_HOSTOUT)/golden_%j: $(addprefix $(CM_CORE)/,$(CORE_SRCS) $(CORE_HDRS)) $(CM
 # ---- the QEMU plugin (a host shared object; same for both targets) -----------------------
 cm-plugin: $(CM_PLUGOUT)/libinsncount.so
 
-$(CM_PLUGOUT)/libinsncount.so: $(CM_DIR)/qemu-plugin/insn_count.c $(CM_DIR)/qemu-plugin/qemu_plugin_api.h
+$(CM_PLUGOUT)/libinsncount.so: $(CM_ROOT)/tests/cross/qemu-plugin/insn_count.c $(CM_ROOT)/tests/cross/qemu-plugin/qemu_plugin_api.h
 	@mkdir -p $(@D)
-	$(CM_HOSTCC) -std=c11 -O2 -Wall -Wextra -Werror -fPIC -shared -I$(CM_DIR)/qemu-plugin $< -o $@.tmp
+	$(CM_HOSTCC) -std=c11 -O2 -Wall -Wextra -Werror -fPIC -shared -I$(CM_ROOT)/tests/cross/qemu-plugin $< -o $@.tmp
 	@mv $@.tmp $@
 
 cm-clean:
