@@ -3,7 +3,7 @@ TARGET ?= host
 PY     := .venv/bin/python
 BOOT   := bash .ci/bootstrap.sh
 
-.PHONY: all setup firmware test bench demo clean
+.PHONY: all setup firmware test bench demo clean hil
 all: firmware
 
 setup:
@@ -24,6 +24,12 @@ demo: setup
 	$(MAKE) -C firmware TARGET=host
 	$(PY) -m teachers.make_synthetic --out build/teachers/synthetic_walk6.csv
 	$(PY) -m teachers.learn build/teachers/synthetic_walk6.csv --out out/demo
+
+# the firmware process and the simulated robot on one CAN bus (vcan0 if the kernel has CAN, else the
+# host-local UDP bus), in lockstep: the example gait played through the controller (hil/README.md)
+hil: setup
+	$(MAKE) -C firmware TARGET=host
+	$(PY) -m hil run --scenario play --teacher sim/examples/example_walk6.csv --seconds 10 --out out/hil/play
 
 clean:
 	-$(MAKE) -C firmware clean

@@ -29,13 +29,21 @@ import numpy as np
 
 from sim.bus.buslog import BusLog
 from sim.bus.nodes import BusNodes, SensorFrame
-from sim.bus.protocol import (FC_HB, HB_PREOP, NODE_CTRL, FrameError, Protocol, sync_delta, sync_next)
+from sim.bus.protocol import FC_HB, HB_PREOP, NODE_CTRL, FrameError, Protocol, sync_next
 
 ID_HB_CTRL = FC_HB + NODE_CTRL
 
 
-class PeerLost(RuntimeError):
+class LockstepError(RuntimeError):
+    """The lockstep run cannot go on (one line)."""
+
+
+class PeerLost(LockstepError):
     """The controller stopped answering (one line, says which tick and for how long)."""
+
+
+class BusConflict(LockstepError):
+    """Someone else produces SYNC on the bus: lockstep needs the simulator to be the only producer."""
 
 
 class Plant(TypingProtocol):
@@ -85,7 +93,7 @@ ExtraFrames = Callable[[int, int, float], Sequence[can.Message]]
 
 class LockstepDriver:
     def __init__(self, bus: can.BusABC, proto: Protocol, plant: Plant, nodes: BusNodes, *,
-                 log: Optional[BusLog] = None, tick_s: float = 0.02, retry_s: float = 0.2,
+                 log: Optional[BusLog] = None, tick_s: float = 0.02, retry_s: float = 0.4,
                  peer_timeout_s: float = 1.0, connect_timeout_s: float = 10.0,
                  peer_alive: Optional[Callable[[], Optional[str]]] = None) -> None:
         self.bus, self.proto, self.plant, self.nodes = bus, proto, plant, nodes
@@ -203,6 +211,7 @@ class LockstepDriver:
         retry_at = start + self.retry_s
         lost_at = start + self.peer_timeout_s
         alive_at = start + 0.05
+        gone: Optional[str] = None
         while True:
             now = time.monotonic()
             if status is not None:
@@ -222,34 +231,42 @@ class LockstepDriver:
                 if diag is not None:
                     self.last_diag = diag
                 return TickAnswer(k, c, t, targets, status, diag, emcy, rtt)
-            if now >= lost_at:
-                self._alive_or_raise(f"at tick {k}")
-                raise PeerLost(f"controller lost at tick {k}: no CTRL_STATUS for SYNC {c} within "
-                               f"{self.peer_timeout_s:g} s ({self.stats.sync_retries} SYNC retries so far)")
-            if now >= alive_at:
-                self._alive_or_raise(f"at tick {k}")
-                alive_at = now + 0.05
-            if now >= retry_at:
-                self.stats.sync_retries += 1
-                self._send(sync)
-                retry_at = now + self.retry_s
-                continue
-            m = self._recv(min(retry_at, lost_at, alive_at) - now)
+            m = self._recv(0.0)   # what has arrived comes first: a timeout is only a timeout on an empty queue
             if m is None:
-                continue
+                if gone:
+                    raise PeerLost(f"controller lost at tick {k}: {gone}")
+                if now >= lost_at:
+                    self._alive_or_raise(f"at tick {k}")
+                    raise PeerLost(f"controller lost at tick {k}: no CTRL_STATUS for SYNC {c} within "
+                                   f"{self.peer_timeout_s:g} s ({self.stats.sync_retries} SYNC retries so far)")
+                if now >= alive_at:
+                    alive_at = now + 0.05
+                    if self.peer_alive is not None:
+                        gone = self.peer_alive()   # if it ended, take what it sent first, then stop
+                    continue
+                if now >= retry_at:
+                    self.stats.sync_retries += 1
+                    self._send(sync)
+                    retry_at = now + self.retry_s
+                    continue
+                m = self._recv(min(retry_at, lost_at, alive_at) - now)
+                if m is None:
+                    continue
             fid = m.arbitration_id
             if fid == ID_HB_CTRL and not self._ctrl_started and len(m.data) == 1 and m.data[0] == HB_PREOP:
                 self.stats.preop_heartbeats += 1  # wall-clock paced before the first tick: not logged
                 continue
             self.stats.frames_rx += 1
             self.log.frame(m, rx=True)
-            for f in self.nodes.on_frame(m):
-                self._send(f)
             try:
                 d = self.proto.decode(m)
-            except FrameError:
+            except FrameError as exc:
                 self.stats.malformed += 1
+                for f in self.nodes.on_frame(m, exc):
+                    self._send(f)
                 continue
+            for f in self.nodes.on_frame(m, d):
+                self._send(f)
             v = d.values
             if d.kind == "servo_cmd":
                 if v["counter"] != c:
@@ -276,7 +293,11 @@ class LockstepDriver:
                 self.stats.ctrl_emcy += 1
             elif d.kind == "hb" and fid == ID_HB_CTRL:
                 self.ctrl_heartbeats.append(int(v["state"]))
-            elif d.kind == "sync" or fid in self.nodes._own_ids:
+            elif d.kind == "sync":
+                self.stats.foreign += 1
+                raise BusConflict(f"another SYNC producer on the bus (SYNC {v['counter']} seen at tick {k}): "
+                                  "is the controller running without --lockstep, or a second simulator?")
+            elif fid in self.nodes._own_ids:
                 self.stats.foreign += 1
 
     def run(self, n_ticks: int, extra: Optional[ExtraFrames] = None,

@@ -289,12 +289,18 @@ class BusNodes:
             s.setpoint = float(v)
 
     # ------------------------------------------------------------------ receive
-    def on_frame(self, msg: can.Message) -> list[can.Message]:
-        """A frame from the bus (not our own). Returns frames to send now (EMCY, boot-ups)."""
+    def on_frame(self, msg: can.Message, decoded: Decoded | FrameError | None = None) -> list[can.Message]:
+        """A frame from the bus (not our own). Returns frames to send now (EMCY, boot-ups).
+        decoded: the caller's Protocol.decode(msg) result (or its FrameError), to decode once."""
         self.stats.rx_frames += 1
-        try:
-            d = self.proto.decode(msg)
-        except FrameError as err:
+        if decoded is None:
+            try:
+                decoded = self.proto.decode(msg)
+            except FrameError as exc:
+                decoded = exc
+        d = decoded
+        if isinstance(d, FrameError):
+            err = d
             self._count_malformed(err.reason)
             node = err.frame_id - FC_RPDO1
             if err.reason in ("length", "range") and 1 <= node <= len(self.servos):

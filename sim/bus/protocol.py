@@ -273,7 +273,8 @@ class Protocol:
                     hi = s.raw_max * s.scale + s.offset
                     vals[s.name] = lo if v < lo else hi if v > hi else v
         try:
-            data = self._msg[name].encode(vals, strict=True)
+            # saturated values are in range by construction: skip cantools' second range check
+            data = self._msg[name].encode(vals, strict=not saturate)
         except Exception as exc:
             raise ValueError(f"encode {name}: {exc}") from None
         return can.Message(arbitration_id=info.frame_id, data=data, is_extended_id=False,

@@ -1,0 +1,115 @@
+"""python -m hil run: the firmware process and the simulated NAO on one CAN bus, in lockstep.
+
+Picks the bus (vcan0 where the kernel has CAN, created when root; else the host-local UDP bus),
+starts cpgwalk-fw --lockstep as a child process, simulates the robot's 22 servo drives, IMU and foot
+sensors as CANopen nodes, runs a scenario for the given simulated time, records the whole bus as a
+candump -L log stamped with simulated time (so two runs give the same log), and prints a summary.
+
+  python -m hil run                                   # stand 5 s
+  python -m hil run --scenario play --seconds 10      # the example gait, played through the controller
+  python -m hil run --scenario learn --seconds 100    # stream it, learn it, store, free-run
+  python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 20   # walk from stored parameters
+
+Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input.
+"""
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from pathlib import Path
+
+import can
+
+from hil.firmware import FW_BIN, FirmwareError
+from hil.run import RunConfig, run_hil
+from hil.scenario import SCENARIOS
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m hil", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run one HIL scenario", description=__doc__,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    r.add_argument("--scenario", choices=SCENARIOS, default="stand",
+                   help="stand (controller idle, home posture); play (teacher passed through by the "
+                        "learning controller); learn (stream the teacher until it is no longer needed, then "
+                        "free-run); free (start from stored parameters). Default stand")
+    r.add_argument("--seconds", type=float, default=5.0, help="simulated time (default 5)")
+    r.add_argument("--bus", default="auto", help="auto (default), udp, or a SocketCAN interface (vcan0, can0)")
+    r.add_argument("--port", type=int, default=43113, help="UDP port of the host-local bus (default 43113)")
+    r.add_argument("--group", default="239.74.163.2", help="IPv4 multicast group of the UDP bus (default python-can's)")
+    r.add_argument("--teacher", type=Path, help="teacher CSV (teachers/README.md); default: the simulator's "
+                                                "example gait sim/examples/example_walk6.csv (else the synthetic "
+                                                "walk of teachers.make_synthetic, generated in memory)")
+    r.add_argument("--out", type=Path, help="output folder (default out/hil/<scenario>)")
+    r.add_argument("--nv-dir", type=Path, help="learned-parameter store of the firmware (default <out>/nv)")
+    r.add_argument("--store", type=int, default=0, metavar="SLOT",
+                   help="learn: store the learned parameters in this slot (0..3, default 0; -1: do not store)")
+    r.add_argument("--load", type=int, default=0, metavar="SLOT", help="free: load from this slot (default 0)")
+    r.add_argument("--settle", type=float, default=1.0, help="let the robot settle this long first, s (default 1)")
+    r.add_argument("--peer-timeout", type=float, default=1.0,
+                   help="no answer for this long ends the run with an error, s (default 1)")
+    r.add_argument("--retry", type=float, default=0.4, help="repeat a SYNC not answered within this, s (default 0.4)")
+    r.add_argument("--connect-timeout", type=float, default=10.0,
+                   help="wait this long for the firmware's first heartbeat, s (default 10)")
+    r.add_argument("--firmware", type=Path, default=FW_BIN, help=f"firmware host program (default {FW_BIN})")
+    r.add_argument("--fw-arg", action="append", default=[], metavar="ARG",
+                   help="extra argument for cpgwalk-fw (repeatable), e.g. --fw-arg=--watchdog-ticks=5")
+    r.add_argument("--no-pictures", action="store_true", help="no strip/path/status pictures")
+    r.add_argument("--gif", action="store_true", help="also write run.gif")
+    r.add_argument("--realtime", action="store_true",
+                   help="real time instead of lockstep: cpgwalk-fw produces SYNC on its own 20 ms clock and the "
+                        "simulated drives answer each SYNC (not repeatable run to run)")
+    r.add_argument("--external-controller", action="store_true",
+                   help="do not start cpgwalk-fw: talk to a controller already on the bus (started by hand, "
+                        "or a board on a real CAN bus); it must run --lockstep unless --realtime")
+    r.add_argument("--kill-firmware-at-tick", type=int, metavar="K",
+                   help="fault injection: signal the firmware process just before tick K")
+    r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
+                   help="with --kill-firmware-at-tick: KILL (the process dies) or STOP (alive but silent)")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parser().parse_args(argv)
+    if not 0 < a.seconds <= 86400:
+        print(f"hil: error: --seconds must be in (0, 86400], got {a.seconds}", file=sys.stderr)
+        return 2
+    if not -1 <= a.store <= 3 or not 0 <= a.load <= 3:
+        print("hil: error: --store must be -1..3 and --load 0..3", file=sys.stderr)
+        return 2
+    for name in ("peer_timeout", "retry", "connect_timeout"):
+        if not getattr(a, name) > 0:
+            print(f"hil: error: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
+            return 2
+    cfg = RunConfig(scenario=a.scenario, seconds=a.seconds, bus=a.bus, port=a.port, group=a.group,
+                    teacher=a.teacher, out=a.out or Path("out/hil") / a.scenario, nv_dir=a.nv_dir,
+                    store_slot=None if a.store < 0 else a.store, load_slot=a.load, settle_s=a.settle,
+                    retry_s=a.retry, peer_timeout_s=a.peer_timeout, connect_timeout_s=a.connect_timeout,
+                    fw_binary=a.firmware, fw_args=tuple(a.fw_arg), pictures=not a.no_pictures, gif=a.gif,
+                    kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
+                    external_controller=a.external_controller,
+                    kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")))
+    try:
+        res = run_hil(cfg)
+    except FirmwareError as e:
+        print(f"hil: error: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, OSError, RuntimeError, can.CanError) as e:
+        # teacher file errors (one line, FILE:LINE: ...), bus selection, bad options
+        print(f"hil: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
+        return 2
+    for line in res.lines:
+        if line.startswith("hil: error:"):
+            continue
+        print(line)
+    if not res.ok:
+        print(f"hil: error: {res.error}", file=sys.stderr)
+        return 130 if res.error == "interrupted" else 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

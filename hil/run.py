@@ -1,0 +1,288 @@
+"""One HIL run: bus, firmware process, simulated robot in lockstep, a scenario, the record.
+
+`run_hil(RunConfig(...))` returns a `RunResult`; `python -m hil run` is its command line. Every exit
+path ends the firmware process by its PID and closes the bus; the bus log is renamed into place
+only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Optional
+
+import numpy as np
+
+from hil.busselect import BusChoice, pick_bus
+from hil.firmware import FW_BIN, Firmware
+from hil.report import pictures, summary_lines
+from hil.scenario import Scenario, TeacherSource
+from sim.bus.buslog import BusLog
+from sim.bus.lockstep import LockstepDriver, LockstepError, TickAnswer
+from sim.bus.nodes import BusNodes
+from sim.bus.protocol import REPO_ROOT, Protocol
+from sim.bus.slaved import SlavedDriver
+from sim.bus.transport import open_bus
+
+DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmware's default CPG joints
+# the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
+# teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
+DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
+
+
+@dataclasses.dataclass
+class RunConfig:
+    scenario: str = "stand"
+    seconds: float = 5.0
+    bus: str = "auto"                  # auto, udp, or a SocketCAN interface
+    port: int = 43113
+    group: str = "239.74.163.2"
+    teacher: Optional[Path] = None     # CSV; None: DEFAULT_TEACHER, else the synthetic walk
+    out: Path = Path("out/hil")
+    nv_dir: Optional[Path] = None      # where store/load keep learned parameters (default <out>/nv)
+    store_slot: Optional[int] = 0      # learn: store the learned parameters here at the switch
+    load_slot: int = 0                 # free: load from here
+    settle_s: float = 1.0
+    tick_s: float = 0.02
+    retry_s: float = 0.4
+    peer_timeout_s: float = 1.0
+    connect_timeout_s: float = 10.0
+    fw_binary: Path = FW_BIN
+    fw_args: tuple[str, ...] = ()
+    pictures: bool = True
+    gif: bool = False
+    kill_firmware_at: Optional[int] = None   # fault injection: signal the firmware just before this tick
+    kill_signal: int = 9                      # SIGKILL (dies) or SIGSTOP (alive but silent)
+    realtime: bool = False                    # the firmware produces SYNC on its own clock (not lockstep)
+    external_controller: bool = False         # do not start cpgwalk-fw: a controller is already on the bus
+    progress: bool = True
+
+
+@dataclasses.dataclass
+class RunResult:
+    ok: bool
+    error: Optional[str]
+    summary: dict[str, Any]
+    lines: list[str]
+    log_path: Optional[Path]
+    firmware_pid: Optional[int] = None
+
+
+def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
+    from teachers.playback import LoopedTeacher
+    path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
+    if path is not None:
+        from teachers.teacher_file import read_teacher
+        tch = read_teacher(path)
+        src = str(path)
+    else:
+        from teachers.make_synthetic import make_teacher
+        tch = make_teacher()
+        src = "synthetic walk (teachers.make_synthetic, 1.6 Hz, seed 0)"
+    return TeacherSource(LoopedTeacher(tch), tch.joints), src
+
+
+def _atomic_json(path: Path, data: Any) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
+    from sim.record import Recorder
+    from sim.rollout import outcome
+    from sim.world import SimulationError, World
+
+    if cfg.seconds <= 0 or cfg.seconds > 24 * 3600:
+        raise ValueError(f"--seconds must be in (0, 86400], got {cfg.seconds}")
+    n_ticks = int(round(cfg.seconds / cfg.tick_s))
+    proto = Protocol()
+    choice: BusChoice = pick_bus(cfg.bus, cfg.port, cfg.group)
+    teacher, teacher_src = (None, None)
+    if cfg.scenario in ("play", "learn", "free"):
+        teacher, teacher_src = _teacher(cfg)
+    joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
+    out = cfg.out
+    out.mkdir(parents=True, exist_ok=True)
+    nv_dir = cfg.nv_dir or (out / "nv")
+    nv_dir.mkdir(parents=True, exist_ok=True)
+    scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
+                    store_slot=cfg.store_slot if cfg.scenario == "learn" else None)
+
+    world = World()
+    proto.check_joint_order(world.joint_names)
+    posture = np.zeros(world.n_joints)
+    if scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
+        for j, v in scen.teacher.at(0.0).items():
+            posture[world.model.joint_index(j)] = v
+    world.reset(settle_s=cfg.settle_s, targets=posture)
+    rec = Recorder()
+    world.record(rec)
+
+    fw_args = ["--bus", choice.kind, "--channel", choice.channel, *([] if cfg.realtime else ["--lockstep"]),
+               "--ticks", str(n_ticks),
+               "--peer-timeout-ms", str(int(cfg.peer_timeout_s * 1000)),
+               "--connect-timeout-ms", str(int(cfg.connect_timeout_s * 1000)),
+               "--tick-ms", str(int(round(cfg.tick_s * 1000))), "--nv-dir", str(nv_dir)]
+    if choice.kind == "udp":
+        fw_args += ["--port", str(choice.port)]
+    if joints != DEFAULT_JOINTS:
+        fw_args += ["--joints", ",".join(joints)]
+        if "rlj3" in joints:
+            fw_args += ["--rhythm", "rlj3"]
+    if cfg.scenario == "free":
+        fw_args += ["--load", str(cfg.load_slot)]
+    fw_args += list(cfg.fw_args)
+
+    log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
+    bus = open_bus(choice.kind, choice.channel, choice.port)   # before the firmware: we see its boot-up
+    log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    fw: Optional[Firmware] = None
+    trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
+    error: Optional[str] = None
+    wall0 = time.perf_counter()
+    wall_run = 0.0
+    t_fault: Optional[float] = None
+    detect_ms: Optional[float] = None
+    drv: Any = None
+    t_run: Optional[float] = None
+    try:
+        nodes = BusNodes(proto, tick_s=cfg.tick_s)
+        cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
+        from tqdm import tqdm
+        bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
+                   disable=not (cfg.progress and sys.stderr.isatty()))
+
+        def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
+            st = a.status
+            trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
+                          [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
+            scen.on_tick(a)
+            if on_tick is not None:
+                on_tick(a)
+            bar.update(1)
+
+        try:
+            if cfg.realtime:
+                sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
+                                    peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
+                drv = sdrv
+                sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
+                if not cfg.external_controller:
+                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                    sdrv.peer_alive = fw.alive_problem
+                t_run = time.perf_counter()
+                sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
+
+                def rt_extra(k: int, echo: int, t: float) -> list:
+                    sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
+                    return scen.extra(k, echo, t)
+
+                def rt_tick(info: dict) -> None:
+                    nonlocal t_fault
+                    st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
+                    a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
+                    sp = nodes.setpoints
+                    record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
+                    if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
+                        os.kill(fw.pid, cfg.kill_signal)
+                        t_fault = time.perf_counter()
+
+                sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
+            else:
+                if not cfg.external_controller:
+                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                ldrv = LockstepDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                                      peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
+                                      peer_alive=fw.alive_problem if fw is not None else None)
+                drv = ldrv
+                ldrv.connect()
+                t_run = time.perf_counter()
+                for k in range(1, n_ticks + 1):
+                    if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
+                        os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
+                        t_fault = time.perf_counter()
+                    sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
+                    a = ldrv.tick(scen.extra)
+                    record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+                ldrv.flush()
+        finally:
+            bar.close()
+            if t_run is not None:
+                wall_run = time.perf_counter() - t_run
+    except LockstepError as exc:   # PeerLost, BusConflict
+        error = str(exc)
+        if t_fault is not None:
+            detect_ms = (time.perf_counter() - t_fault) * 1000.0
+    except SimulationError as exc:
+        error = f"simulation failed: {exc}"
+    except KeyboardInterrupt:
+        error = "interrupted"
+    finally:
+        fw_rc = None
+        if fw is not None:
+            if error is None:
+                fw.wait(2.0)       # it exits by itself after --ticks
+            fw_rc = fw.stop()
+        bus.shutdown()
+        world.record(None)
+    log_path = log.commit() if error is None else log.abort()
+    wall = time.perf_counter() - wall0
+
+    r = outcome(world)
+    st = drv.stats if drv is not None else None
+    if st is not None and cfg.realtime:
+        st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
+    summary: dict[str, Any] = {
+        "scenario": cfg.scenario, "timing": "realtime" if cfg.realtime else "lockstep", "bus": choice.label, "bus_choice": choice.why, "ok": error is None, "error": error,
+        "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
+        "ticks": st.ticks if st else 0, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
+        "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
+        "frames_on_bus": log.frames, "frames_sim_tx": st.frames_tx if st else 0, "frames_ctrl_rx": st.frames_rx if st else 0,
+    }
+    if st is not None:
+        summary.update({
+            "lost": st.lost, "duplicate": st.duplicate, "late": st.late, "sync_retries": st.sync_retries,
+            "malformed": st.malformed, "foreign": st.foreign, "ctrl_preop_heartbeats_unlogged": st.preop_heartbeats,
+            "ctrl_emcy": st.ctrl_emcy, "node_emcy": len(drv.nodes.emcy_log) if drv else 0,
+            "rtt_p50_us": st.rtt_percentile_us(50), "rtt_p99_us": st.rtt_percentile_us(99),
+            "rtt_max_us": (max(st.rtt_s) * 1e6) if st.rtt_s else None,
+            "ctrl_diag": drv.last_diag if drv else None, "ctrl_status": drv.last_status if drv else None,
+        })
+    sim_s = max(world.time, cfg.tick_s)
+    summary["bus_load_pct_measured"] = round(log.load_pct(sim_s), 3)
+    summary["bus_overrun_cycles"] = log.overrun_cycles
+    try:
+        from firmware.proto.busload import bus_load_pct
+        banks = len({proto.teach_bank_of[j] for j in joints}) if scen.teacher is not None else 0
+        summary["bus_load_pct_dbc"] = round(bus_load_pct(tick_ms=cfg.tick_s * 1000, teach_banks=banks), 3)
+        summary["teach_banks"] = banks
+    except Exception as exc:  # the figure is informative; never fail a run on it
+        summary["bus_load_pct_dbc"] = None
+        summary["bus_load_dbc_error"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    summary.update({"distance_m": r.distance, "lateral_m": r.lateral, "heading_change_deg": r.heading_change_deg,
+                    "fell": r.fell, "fall_time_s": r.fall_time, "events": scen.events,
+                    "switched_to_free_at_s": scen.switched_at, "teacher_ticks": scen.teacher_ticks})
+    if t_fault is not None:
+        summary["fault_injected_before_tick"] = cfg.kill_firmware_at
+        summary["fault_detect_ms"] = detect_ms   # wall time from the signal to the error
+    if fw is not None:
+        summary["firmware_summary"] = fw.summary()
+        summary["firmware_pid"] = fw.pid
+
+    written: list[Path] = []
+    if log_path is not None:
+        written.append(log_path)
+    if len(rec) > 0:
+        npz = rec.save(out / "run.npz")
+        written.append(npz)
+        if cfg.pictures:
+            written += pictures(out, npz, trace, joints, cfg.scenario, cfg.gif, r)
+    _atomic_json(out / "summary.json", summary)
+    written.append(out / "summary.json")
+    lines = summary_lines(summary, r, wall_run)
+    lines.append("wrote " + ", ".join(str(p) for p in written))
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None)

@@ -1,0 +1,83 @@
+"""HIL benchmarks: the whole loop (cpgwalk-fw --lockstep, the ODE robot, the 25 simulated CANopen
+nodes encoding/decoding through cantools) playing the example gait.
+
+bench_bus.py already reports hil_rtt_p50/p99_udp_us, hil_rtt_p50/p99_vcan_us and
+hil_lockstep_ticks_per_s for the firmware against a minimal Python peer (no physics); the figures
+here carry the simulator too, under their own names:
+
+  hil_sim_rtt_p50_udp_us, hil_sim_rtt_p99_udp_us   SYNC sent -> CTRL_STATUS received, wall, UDP bus
+  hil_sim_ticks_per_s_udp                          lockstep ticks per wall second (physics included)
+  hil_sim_realtime_factor_udp                      simulated seconds per wall second
+  hil_peer_kill_detect_ms                          firmware SIGKILLed mid-run -> the HIL's error line
+  hil_peer_freeze_detect_ms                        firmware SIGSTOPped (alive, silent) -> the error line
+  hil_sim_rtt_p50_vcan_us, hil_sim_rtt_p99_vcan_us over vcan0 (natively, or in the QEMU guest under
+                                                   software emulation: that measures the emulator)
+Set CPGWALK_BENCH_GUEST=0 to skip the vcan run.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import tempfile
+from pathlib import Path
+
+from tests.bench.common import report
+
+WALK_REL = "sim/examples/example_walk6.csv"
+
+
+def main() -> int:
+    from hil.firmware import FW_BIN
+    from hil.run import RunConfig, run_hil
+    from sim.bus.protocol import REPO_ROOT
+    if not FW_BIN.exists():
+        print(f"bench_hil: {FW_BIN} not built", file=sys.stderr)
+        return 1
+    walk = REPO_ROOT / WALK_REL
+    port = 57000 + os.getpid() % 1000
+    with tempfile.TemporaryDirectory(prefix="bench_hil_") as tmp:
+        t = Path(tmp)
+        res = run_hil(RunConfig(scenario="play", teacher=walk, seconds=10.0, bus="udp", port=port,
+                                out=t / "play", pictures=False, progress=False))
+        if not res.ok:
+            print(f"bench_hil: play run failed: {res.error}", file=sys.stderr)
+            return 1
+        s = res.summary
+        report("hil_sim_rtt_p50_udp_us", round(s["rtt_p50_us"], 1), "us")
+        report("hil_sim_rtt_p99_udp_us", round(s["rtt_p99_us"], 1), "us")
+        report("hil_sim_ticks_per_s_udp", round(s["ticks_per_wall_s"], 1), "ticks/s")
+        report("hil_sim_realtime_factor_udp", round(s["ticks_per_wall_s"] * 0.02, 2), "x")
+        for name, sig in (("hil_peer_kill_detect_ms", signal.SIGKILL), ("hil_peer_freeze_detect_ms", signal.SIGSTOP)):
+            r = run_hil(RunConfig(scenario="stand", seconds=10.0, bus="udp", port=port + 1, out=t / name,
+                                  pictures=False, progress=False, kill_firmware_at=50, kill_signal=int(sig)))
+            if r.ok or r.summary.get("fault_detect_ms") is None:
+                print(f"bench_hil: {name}: the fault was not detected ({r.error})", file=sys.stderr)
+                return 1
+            report(name, round(r.summary["fault_detect_ms"], 1), "ms")
+        if os.environ.get("CPGWALK_BENCH_GUEST", "1") == "0":
+            print("bench_hil: vcan run skipped (CPGWALK_BENCH_GUEST=0)", file=sys.stderr)
+            return 0
+        from tests.guest import GuestError, run_on_vcan, venv_env
+        out = t / "vcan"
+        try:
+            g = run_on_vcan(["python", "-m", "hil", "run", "--bus", "vcan0", "--scenario", "play", "--teacher",
+                             str(walk), "--seconds", "2", "--out", str(out), "--no-pictures",
+                             "--connect-timeout", "60"], timeout=400, cwd=REPO_ROOT, env=venv_env(), rw_dirs=[t])
+        except GuestError as exc:
+            print(f"bench_hil: vcan run not measured: {exc}", file=sys.stderr)
+            return 1
+        if g.returncode != 0:
+            print(f"bench_hil: vcan run failed: {g.stderr.strip()[-300:]}", file=sys.stderr)
+            return 1
+        v = json.loads((out / "summary.json").read_text())
+        report("hil_sim_rtt_p50_vcan_us", round(v["rtt_p50_us"], 1), "us")
+        report("hil_sim_rtt_p99_vcan_us", round(v["rtt_p99_us"], 1), "us")
+        where = "in the QEMU guest (TCG emulation)" if getattr(g, "in_guest", False) else "natively"
+        print(f"bench_hil: the vcan figures were measured {where}", file=sys.stderr, flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
