@@ -98,7 +98,7 @@ class FakeServer:
     def __init__(self, *, mode: str = "sync", period: float = DT, grace: float = 0.2, free_cycles: int = 5,
                  robot_type: int = 0, misbehave: str | None = None, misbehave_at: int = 10,
                  misbehave_count: int = 1, script: list[bytes] | None = None, accept_timeout: float = 10.0,
-                 max_messages: int = 100_000, seed: int = 1) -> None:
+                 max_messages: int = 100_000, seed: int = 1, port: int = 0) -> None:
         if mode not in ("sync", "realtime"):
             raise ValueError(f"mode must be sync or realtime, got {mode!r}")
         if misbehave is not None and misbehave not in MISBEHAVIOURS:
@@ -141,7 +141,7 @@ class FakeServer:
         self._lock = threading.Lock()
         self._listen = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self._listen.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._listen.bind(("127.0.0.1", 0))
+        self._listen.bind(("127.0.0.1", port))   # 0: an ephemeral port (tests); loopback only
         self._listen.listen(1)
         self.port: int = self._listen.getsockname()[1]
         self._conn: socket.socket | None = None

@@ -1,0 +1,239 @@
+"""A recording of a run on the server, in our simulator's recording format, from the estimate.
+
+rcssserver3d's perceptions carry no body poses. What we have each cycle is the joint angles (HJ),
+the gyro, the accelerometer and the foot forces, and from them the pose estimate of the torso
+(`pose.PoseEstimator`: gyro attitude with an accelerometer tilt correction, leg odometry on the
+stance foot). This module turns that into the rows `sim.record.Recorder` would have written, so
+that `sim.render` (snapshot strip, top-view path, GIF) and `load_recording` work unchanged:
+
+- torso pose: the estimate, placed in the world at the beam position and heading (the frame of
+  our simulator: the robot faces `heading_deg` from world +x; its start frame x right, y forward
+  becomes world (-y, +x) for heading 0). The server adds up to 0.05 m / 10 deg of beam noise,
+  which the estimate cannot see: the world placement is nominal, the path relative to it is what
+  the odometry says.
+- every other body: forward kinematics from the perceived joint angles through the model's hinges
+  (product of exponentials over the rest-pose anchors and axes of sim/nao_type0.json, the same
+  hinges as the server's, see README.md), attached to the estimated torso pose.
+- centre of mass: the body masses at those poses. `effort` is NaN (the server reports no torque);
+  `cmd` is the velocity the bridge sent; `fallen` is latched from the estimate with our
+  simulator's thresholds (torso centre below `fall_height` or tilted more than `fall_tilt_deg`),
+  counted from the first foot contact on (before it the estimate has no height).
+
+`meta["pose"] = "estimated"` marks such a recording. `server_world.SimSparkWorld` writes these rows
+into a `sim.record.Recorder` as `World` does; `save()` writes them on their own.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping, Optional, Sequence
+
+import numpy as np
+
+from sim.model import DEFAULT_MODEL, Model, load_model
+from sim.options import WorldOptions
+from sim.world import FIELDS, frame_layout
+
+from .pose import rotation
+
+__all__ = ["BodyKinematics", "EstimatedRecorder", "rot_to_quat"]
+
+
+def rot_to_quat(r: np.ndarray) -> np.ndarray:
+    """3x3 rotation -> unit quaternion (w, x, y, z), w >= 0 (the inverse of sim.world.quat_to_rot)."""
+    m = np.asarray(r, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = np.array([(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s])
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = np.array([(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s])
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = np.array([(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s])
+    q /= np.linalg.norm(q)
+    return q if q[0] >= 0 else -q
+
+
+class BodyKinematics:
+    """Every body's pose in the torso frame from the joint angles (rest pose: all bodies axis-aligned
+    at their rest positions; hinge i rotates everything beyond it about its rest-pose line)."""
+
+    def __init__(self, model: Model) -> None:
+        self.model = model
+        self.body_names = tuple(b.name for b in model.bodies)
+        by_child = {j.child: (i, j) for i, j in enumerate(model.joints)}
+        # bodies in an order where every parent comes before its children
+        order: list[int] = []
+        placed = set()
+        root = [i for i, b in enumerate(model.bodies) if b.name not in by_child]
+        if len(root) != 1:
+            raise ValueError(f"{model.path}: expected one root body, found {len(root)}")
+        order.append(root[0])
+        placed.add(model.bodies[root[0]].name)
+        while len(order) < len(model.bodies):
+            grew = False
+            for i, b in enumerate(model.bodies):
+                if b.name in placed:
+                    continue
+                _, j = by_child[b.name]
+                if j.parent in placed:
+                    order.append(i)
+                    placed.add(b.name)
+                    grew = True
+            if not grew:
+                raise ValueError(f"{model.path}: the joint tree does not reach every body")
+        self._order = order
+        self._joint_of = {i: by_child.get(b.name) for i, b in enumerate(model.bodies)}
+        self._index = {b.name: i for i, b in enumerate(model.bodies)}
+        self._rest = np.array([b.rest_pos for b in model.bodies], dtype=float)
+        self.masses = np.array([b.mass for b in model.bodies], dtype=float)
+
+    def poses(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
+        """(positions (B, 3), rotations (B, 3, 3)) in the torso frame for joint angles q (model order)."""
+        nb = len(self.model.bodies)
+        rot = np.zeros((nb, 3, 3))
+        off = np.zeros((nb, 3))        # the rigid motion x -> rot x + off accumulated from the root
+        pos = np.zeros((nb, 3))
+        for i in self._order:
+            jj = self._joint_of[i]
+            if jj is None:
+                rot[i], off[i] = np.eye(3), np.zeros(3)
+            else:
+                k, j = jj
+                p = self._index[j.parent]
+                g = rotation(j.axis, float(q[k]))
+                a = np.asarray(j.anchor, dtype=float)
+                # parent motion composed with the rotation about the hinge's rest-pose line
+                rot[i] = rot[p] @ g
+                off[i] = rot[p] @ (a - g @ a) + off[p]
+            pos[i] = rot[i] @ self._rest[i] + off[i]
+        return pos, rot
+
+
+class EstimatedRecorder:
+    def __init__(self, beam: tuple[float, float, float] = (0.0, 0.0, 0.0), *, model: Model | str | Path | None = None,
+                 options: Optional[WorldOptions] = None, source: str = "rcssserver3d") -> None:
+        self.model = model if isinstance(model, Model) else load_model(model or DEFAULT_MODEL)
+        self.options = options or WorldOptions()
+        self.kin = BodyKinematics(self.model)
+        self.beam = beam
+        self.source = source
+        yaw = math.radians(beam[2] - 90.0)        # model +y faces the beam heading (sim.world)
+        self._yaw_r = np.array([[math.cos(yaw), -math.sin(yaw), 0.0], [math.sin(yaw), math.cos(yaw), 0.0],
+                                [0.0, 0.0, 1.0]])
+        nj, nb = len(self.model.joints), len(self.model.bodies)
+        sizes = frame_layout(nj, nb, {f: 0 for f in FIELDS})
+        offsets, o = {}, 0
+        for f in FIELDS:
+            offsets[f] = o
+            o += math.prod(sizes[f][1])
+        self.layout = frame_layout(nj, nb, offsets)
+        self.n_out = o
+        self.rows: list[np.ndarray] = []
+        self._fall_time: Optional[float] = None
+        self._grounded = False
+        self._cos_tilt = math.cos(math.radians(self.options.fall_tilt_deg))
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @property
+    def fall_time(self) -> Optional[float]:
+        """Run time of the first row that looked fallen (estimate), or None."""
+        return self._fall_time
+
+    def world_pose(self, frame: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(torso position, torso rotation) in the world from a frame's pose estimate."""
+        est = frame.pose
+        p = np.array([self.beam[0], self.beam[1], 0.0]) + self._yaw_r @ np.asarray(est.position, dtype=float)
+        return p, self._yaw_r @ est.rotation
+
+    def add(self, frame: Any, t: float, *, targets: Optional[Sequence[float]] = None,
+            cmd: Optional[Mapping[str, float]] = None) -> np.ndarray:
+        """One row from a device frame (sim.simspark.device.SensorFrame with its pose) at run time t.
+        targets: the servo targets (model order); cmd: velocities sent, by perceptor name."""
+        if frame.pose is None:
+            raise ValueError("EstimatedRecorder.add: the frame has no pose estimate")
+        names = self.model.joint_names
+        q = np.array([frame.positions[n] for n in names])
+        tp, tr = self.world_pose(frame)
+        bpos, brot = self.kin.poses(q)
+        wpos = tp + bpos @ tr.T
+        wquat = np.array([rot_to_quat(tr @ r) for r in brot])
+        est = frame.pose
+        # the estimate has a height only from the first foot contact on (before it, the robot may be
+        # dropping from the beam and the position is the start frame's origin)
+        self._grounded = self._grounded or est.stance is not None
+        fallen = self._fall_time is not None
+        if not fallen and self._grounded and (tp[2] < self.options.fall_height or tr[2, 2] < self._cos_tilt):
+            self._fall_time = t
+            fallen = True
+        row = np.zeros(self.n_out)
+
+        def put(name: str, v: Any) -> None:
+            off, shape = self.layout[name]
+            row[off:off + math.prod(shape)] = np.asarray(v, dtype=float).ravel()
+
+        put("time", t)
+        put("q", q)
+        put("dq", [frame.velocities[n] for n in names])
+        put("effort", np.full(len(names), np.nan))
+        put("target", targets if targets is not None else np.full(len(names), np.nan))
+        put("cmd", [cmd.get(n, np.nan) for n in names] if cmd is not None else np.full(len(names), np.nan))
+        put("gyro", frame.gyro)
+        put("acc", frame.acc)
+        put("foot_force", [frame.foot_force[f] for f in ("rf", "lf")])
+        put("foot_cop", [frame.foot_point[f] or (0.0, 0.0, 0.0) for f in ("rf", "lf")])
+        put("foot_n", [1.0 if frame.contact[f] else 0.0 for f in ("rf", "lf")])
+        put("torso_pos", tp)
+        put("torso_quat", rot_to_quat(tr))
+        put("torso_vel", self._yaw_r @ np.asarray(est.velocity, dtype=float))
+        put("torso_angvel", tr @ np.asarray(frame.gyro, dtype=float))
+        put("com", (self.kin.masses @ wpos) / self.kin.masses.sum())
+        put("fallen", 1.0 if fallen else 0.0)
+        put("body_pos", wpos)
+        put("body_quat", wquat)
+        self.rows.append(row)
+        return row
+
+    def frames(self) -> np.ndarray:
+        return np.array(self.rows) if self.rows else np.empty((0, self.n_out))
+
+    def meta(self) -> dict[str, Any]:
+        m = self.model
+        return {
+            "options": self.options.to_dict(), "model": str(m.path.name), "provenance": m.provenance,
+            "joint_names": list(m.joint_names), "body_names": [b.name for b in m.bodies],
+            "bodies": [{"name": b.name, "shape": b.shape, "lengths": b.lengths, "radius": b.radius,
+                        "length": b.length, "collider": b.collider} for b in m.bodies],
+            "layout": {k: [v[0], list(v[1])] for k, v in self.layout.items()}, "n_out": self.n_out,
+            "start": list(self.beam), "pose": "estimated", "source": self.source,
+        }
+
+    def save(self, path: str | Path) -> Path:
+        """The rows as a sim.record recording (.npz; temp file + rename, never a partial file)."""
+        if not self.rows:
+            raise ValueError("EstimatedRecorder.save: nothing recorded")
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
+        os.close(fd)
+        try:
+            with open(tmp, "wb") as f:
+                np.savez(f, frames=self.frames(), meta=np.array(json.dumps(self.meta())))
+            mask = os.umask(0)
+            os.umask(mask)
+            os.chmod(tmp, 0o666 & ~mask)
+            os.replace(tmp, path)
+        except BaseException:
+            Path(tmp).unlink(missing_ok=True)
+            raise
+        return path
