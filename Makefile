@@ -23,7 +23,8 @@ bench: setup
 demo: setup
 	$(MAKE) -C firmware TARGET=host
 	$(PY) -m teachers.make_synthetic --out build/teachers/synthetic_walk6.csv
-	$(PY) -m teachers.learn build/teachers/synthetic_walk6.csv --out out/demo
+	$(PY) -m teachers.learn build/teachers/synthetic_walk6.csv --out out/demo/offline
+	$(PY) -m hil demo --out out/demo --starts 5
 
 # the firmware process and the simulated robot on one CAN bus (vcan0 if the kernel has CAN, else the
 # host-local UDP bus), in lockstep: the example gait played through the controller (hil/README.md)

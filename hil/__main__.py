@@ -9,6 +9,7 @@ candump -L log stamped with simulated time (so two runs give the same log), and 
   python -m hil run --scenario play --seconds 10      # the example gait, played through the controller
   python -m hil run --scenario learn --seconds 100    # stream it, learn it, store, free-run
   python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 20   # walk from stored parameters
+  python -m hil run --sim simspark --scenario play   # the same against a running rcssserver3d (pose estimated)
 
 Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input.
 """
@@ -65,22 +66,43 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--external-controller", action="store_true",
                    help="do not start cpgwalk-fw: talk to a controller already on the bus (started by hand, "
                         "or a board on a real CAN bus); it must run --lockstep unless --realtime")
+    r.add_argument("--sim", choices=("ode", "simspark"), default="ode",
+                   help="the simulator the drives act on: ode (ours, default; ground truth) or simspark (a running "
+                        "rcssserver3d: sync mode when the server has it on, else paced by its real-time cycle; "
+                        "distance etc. from the pose estimate)")
+    r.add_argument("--host", default="127.0.0.1", help="--sim simspark: the server's host (default 127.0.0.1)")
+    r.add_argument("--server-port", type=int, default=3100,
+                   help="--sim simspark: the server's agent port (default 3100; --port is the UDP bus's)")
+    r.add_argument("--server-mode", choices=("auto", "sync", "realtime"), default="auto",
+                   help="--sim simspark: the server's timing (default auto: probed after start-up)")
+    r.add_argument("--server-timeout", type=float, default=2.0,
+                   help="--sim simspark: no message from the server for this long ends the run, s (default 2)")
     r.add_argument("--kill-firmware-at-tick", type=int, metavar="K",
                    help="fault injection: signal the firmware process just before tick K")
     r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
                    help="with --kill-firmware-at-tick: KILL (the process dies) or STOP (alive but silent)")
+    from hil import demo   # learn over the HIL, hand over, walk 25 m on the CPG (hil/demo.py)
+    d = sub.add_parser("demo", help="learn a teacher over the HIL, hand over to the CPG, walk 25 m",
+                       description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo.add_arguments(d)
+    acc = sub.add_parser("acceptance", help="walk the stored learned CPG from N start conditions (hil demo --starts)",
+                         description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    demo.add_arguments(acc, acceptance=True)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
+    if a.cmd in ("demo", "acceptance"):
+        from hil import demo
+        return demo.main(a, acceptance=a.cmd == "acceptance")
     if not 0 < a.seconds <= 86400:
         print(f"hil: error: --seconds must be in (0, 86400], got {a.seconds}", file=sys.stderr)
         return 2
     if not -1 <= a.store <= 3 or not 0 <= a.load <= 3:
         print("hil: error: --store must be -1..3 and --load 0..3", file=sys.stderr)
         return 2
-    for name in ("peer_timeout", "retry", "connect_timeout"):
+    for name in ("peer_timeout", "retry", "connect_timeout", "server_timeout"):
         if not getattr(a, name) > 0:
             print(f"hil: error: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
             return 2
@@ -91,7 +113,9 @@ def main(argv: list[str] | None = None) -> int:
                     fw_binary=a.firmware, fw_args=tuple(a.fw_arg), pictures=not a.no_pictures, gif=a.gif,
                     kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
                     external_controller=a.external_controller,
-                    kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")))
+                    kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
+                    sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
+                    server_timeout_s=a.server_timeout)
     try:
         res = run_hil(cfg)
     except FirmwareError as e:

@@ -16,6 +16,8 @@ def pictures(out: Path, npz: Path, trace: list, joints: tuple[str, ...], scenari
     from sim.record import load_recording
     recording = load_recording(npz)
     title = f"hil {scenario}: {r.distance:+.2f} m, drift {r.lateral:+.2f} m, fell: {'yes' if r.fell else 'no'}"
+    if recording.meta.get("pose") == "estimated":   # a run on rcssserver3d: no ground truth
+        title += f" (estimated pose, {recording.meta.get('source', 'server')})"
     paths = [render.snapshot_strip(recording, out / "strip.png"), render.path_plot(recording, out / "path.png", title=title)]
     if gif:
         paths.append(render.animation(recording, out / "run.gif"))
@@ -97,7 +99,14 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
     L.append(f"hil: bus load {s['bus_load_pct_measured']:.1f} % of 1 Mbit/s measured on the log (worst-case stuffing)"
              + (f"; {dbc:.1f} % from the DBC ({s.get('teach_banks', 0)} teacher banks)" if dbc is not None else "")
              + (f"; {s['bus_overrun_cycles']} cycles overran the tick" if s['bus_overrun_cycles'] else ""))
-    L.append(f"hil: robot {r.line()}")
+    if s.get("pose") == "estimated":
+        L.append(f"hil: server {s.get('server')}: {s.get('server_mode')} mode, {s.get('server_messages')} messages, "
+                 f"{s.get('server_dropped')} dropped, {s.get('server_time_gaps')} lost cycles, "
+                 f"{s.get('server_bad_messages')} bad, {s.get('server_unknown_predicates')} unknown predicates")
+        L.append(f"hil: robot (estimated from joint angles, foot forces, gyro and accelerometer: leg odometry; "
+                 f"the server gives no ground truth) {r.line()}")
+    else:
+        L.append(f"hil: robot {r.line()}")
     st = s.get("ctrl_status")
     if st:
         L.append(f"hil: CPG mode {MODE_NAMES.get(st['mode'], st['mode'])}, stage {st['stage']}, omega "

@@ -59,6 +59,23 @@ class RunConfig:
     realtime: bool = False                    # the firmware produces SYNC on its own clock (not lockstep)
     external_controller: bool = False         # do not start cpgwalk-fw: a controller is already on the bus
     progress: bool = True
+    # start conditions and hooks (lockstep only; hil/demo.py uses them)
+    heading_deg: float = 0.0                  # beam heading of the robot
+    start_posture: Optional[dict[str, float]] = None   # settle in this posture (default: the teacher's first / 0)
+    plant_wrap: Optional[Callable[[Any], Any]] = None  # world -> the Plant the drives act on (e.g. hil.gantry)
+    before_tick: Optional[Callable[[int, Any], None]] = None   # (k, world) before tick k, e.g. a push
+    stop_when: Optional[Callable[[Any], bool]] = None  # world -> True ends the run early (not an error)
+    store_phase: Optional[float] = None       # learn: store at this teacher phase after the switch (scenario.py)
+    extra: Optional[Callable[[int, int, float], list]] = None   # (k, echo, t) -> more frames before SYNC k
+    fw_load: Optional[bool] = None            # free: start cpgwalk-fw with --load (default yes)
+    world_options: Optional[Any] = None       # sim.options.WorldOptions for --sim ode (default: the server's)
+    # which simulator the drives act on: "ode" (ours, ground truth) or "simspark" (a running
+    # rcssserver3d through sim.simspark.server_world; pose estimated; its cycle paces the lockstep)
+    sim: str = "ode"
+    server_host: str = "127.0.0.1"
+    server_port: int = 3100
+    server_mode: str = "auto"                 # auto (probe), sync, realtime
+    server_timeout_s: float = 2.0             # no message from the server for this long ends the run
 
 
 @dataclasses.dataclass
@@ -69,6 +86,7 @@ class RunResult:
     lines: list[str]
     log_path: Optional[Path]
     firmware_pid: Optional[int] = None
+    trace: list = dataclasses.field(default_factory=list)   # per tick: t, mode, omega, K, error, targets, teacher
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
@@ -91,6 +109,24 @@ def _atomic_json(path: Path, data: Any) -> None:
     os.replace(tmp, path)
 
 
+SIMS = ("ode", "simspark")
+
+
+def _server_world(cfg: RunConfig) -> Any:
+    """The running rcssserver3d's NAO with the World API the run uses (sim/simspark/server_world.py).
+    Nothing connects before its reset(). Lockstep only: the server's cycle paces the ticks (sync mode:
+    the server waits for our answer; real time: every 20 ms, and SYNC follows the server's cycle)."""
+    from sim.simspark.device import SimSparkDevice
+    from sim.simspark.server_world import SimSparkWorld
+    if cfg.realtime:
+        raise ValueError("--realtime cannot drive the server: its own cycle paces the bus (the bridge sends "
+                         "SYNC once per server cycle); run without --realtime")
+    if abs(cfg.tick_s - 0.02) > 1e-9:
+        raise ValueError(f"the server's cycle is 20 ms; the tick must be 0.02 s, got {cfg.tick_s}")
+    return SimSparkWorld(SimSparkDevice(cfg.server_host, cfg.server_port, mode=cfg.server_mode,
+                                        timeout=cfg.server_timeout_s))
+
+
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
     from sim.record import Recorder
     from sim.rollout import outcome
@@ -98,6 +134,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
     if cfg.seconds <= 0 or cfg.seconds > 24 * 3600:
         raise ValueError(f"--seconds must be in (0, 86400], got {cfg.seconds}")
+    if cfg.sim not in SIMS:
+        raise ValueError(f"--sim must be one of {', '.join(SIMS)}, got {cfg.sim!r}")
     n_ticks = int(round(cfg.seconds / cfg.tick_s))
     proto = Protocol()
     choice: BusChoice = pick_bus(cfg.bus, cfg.port, cfg.group)
@@ -110,15 +148,20 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     nv_dir = cfg.nv_dir or (out / "nv")
     nv_dir.mkdir(parents=True, exist_ok=True)
     scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
-                    store_slot=cfg.store_slot if cfg.scenario == "learn" else None)
+                    store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
+                    store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
+                    tick_s=cfg.tick_s)
 
-    world = World()
+    world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
     proto.check_joint_order(world.joint_names)
     posture = np.zeros(world.n_joints)
-    if scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
+    if cfg.start_posture is not None:
+        for j, v in cfg.start_posture.items():
+            posture[world.model.joint_index(j)] = v
+    elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
         for j, v in scen.teacher.at(0.0).items():
             posture[world.model.joint_index(j)] = v
-    world.reset(settle_s=cfg.settle_s, targets=posture)
+    world.reset(heading_deg=cfg.heading_deg, settle_s=cfg.settle_s, targets=posture)
     rec = Recorder()
     world.record(rec)
 
@@ -133,7 +176,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         fw_args += ["--joints", ",".join(joints)]
         if "rlj3" in joints:
             fw_args += ["--rhythm", "rlj3"]
-    if cfg.scenario == "free":
+    if cfg.scenario == "free" and cfg.fw_load is not False:
         fw_args += ["--load", str(cfg.load_slot)]
     fw_args += list(cfg.fw_args)
 
@@ -149,6 +192,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     detect_ms: Optional[float] = None
     drv: Any = None
     t_run: Optional[float] = None
+    stopped_early = False
     try:
         nodes = BusNodes(proto, tick_s=cfg.tick_s)
         cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
@@ -195,7 +239,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             else:
                 if not cfg.external_controller:
                     fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                ldrv = LockstepDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
+                ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
                                       peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
                                       peer_alive=fw.alive_problem if fw is not None else None)
                 drv = ldrv
@@ -205,9 +250,15 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
                     if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
                         os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
                         t_fault = time.perf_counter()
+                    if cfg.before_tick is not None:
+                        cfg.before_tick(k, world)
                     sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
-                    a = ldrv.tick(scen.extra)
+                    a = ldrv.tick(scen.extra if cfg.extra is None
+                                  else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
                     record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+                    if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
+                        stopped_early = True
+                        break
                 ldrv.flush()
         finally:
             bar.close()
@@ -224,11 +275,13 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     finally:
         fw_rc = None
         if fw is not None:
-            if error is None:
+            if error is None and not stopped_early:
                 fw.wait(2.0)       # it exits by itself after --ticks
             fw_rc = fw.stop()
         bus.shutdown()
         world.record(None)
+        if cfg.sim != "ode":
+            world.close()
     log_path = log.commit() if error is None else log.abort()
     wall = time.perf_counter() - wall0
 
@@ -239,10 +292,14 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     summary: dict[str, Any] = {
         "scenario": cfg.scenario, "timing": "realtime" if cfg.realtime else "lockstep", "bus": choice.label, "bus_choice": choice.why, "ok": error is None, "error": error,
         "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
-        "ticks": st.ticks if st else 0, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
+        "ticks": st.ticks if st else 0, "ticks_asked": n_ticks, "stopped_early": stopped_early, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
         "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
         "frames_on_bus": log.frames, "frames_sim_tx": st.frames_tx if st else 0, "frames_ctrl_rx": st.frames_rx if st else 0,
     }
+    if cfg.sim != "ode":   # the server: its statistics, and the pose is an estimate (summary says so)
+        summary.update(world.summary())
+        if summary.get("server_mode") == "realtime":
+            summary["timing"] = "lockstep, paced by the server's real-time cycle"
     if st is not None:
         summary.update({
             "lost": st.lost, "duplicate": st.duplicate, "late": st.late, "sync_retries": st.sync_retries,
@@ -265,7 +322,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         summary["bus_load_dbc_error"] = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
     summary.update({"distance_m": r.distance, "lateral_m": r.lateral, "heading_change_deg": r.heading_change_deg,
                     "fell": r.fell, "fall_time_s": r.fall_time, "events": scen.events,
-                    "switched_to_free_at_s": scen.switched_at, "teacher_ticks": scen.teacher_ticks})
+                    "switched_to_free_at_s": scen.switched_at, "teacher_ticks": scen.teacher_ticks,
+                    "stored_at_s": scen.stored_at})
     if t_fault is not None:
         summary["fault_injected_before_tick"] = cfg.kill_firmware_at
         summary["fault_detect_ms"] = detect_ms   # wall time from the signal to the error
@@ -285,4 +343,4 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace)

@@ -44,11 +44,19 @@ class Scenario:
     proto: Protocol
     teacher: Optional[TeacherSource] = None
     store_slot: Optional[int] = None
+    # learn: store at the first tick after the switch whose next instant is at this phase of the
+    # teacher (0..1; the CPG is phase-locked to it), so that a controller loaded from the store
+    # starts from a chosen posture; None: store at once. store_period: the teacher's period, s
+    store_phase: Optional[float] = None
+    store_period: float = 0.0
+    tick_s: float = 0.02
+    stored_at: Optional[float] = None         # learn: instant the loaded controller starts from
     streaming: bool = False
     switched_at: Optional[float] = None       # learn: simulated time of the switch to free running
     events: list[str] = field(default_factory=list)
     _queue: list[tuple[int, int]] = field(default_factory=list)
     _teach_ticks: int = 0
+    _store_pending: bool = False
 
     def __post_init__(self) -> None:
         if self.name not in SCENARIOS:
@@ -69,6 +77,15 @@ class Scenario:
         return out
 
     def on_tick(self, a: TickAnswer) -> None:
+        if self._store_pending and self.store_slot is not None:
+            nxt = (a.t + self.tick_s) / self.store_period - float(self.store_phase or 0.0)
+            if abs(nxt - round(nxt)) * self.store_period <= self.tick_s / 2 + 1e-9:
+                self._store_pending = False
+                self._queue.append((CMD_STORE, self.store_slot))
+                self.stored_at = a.t + self.tick_s
+                self.events.append(f"tick {a.k} (t = {a.t:.2f} s): parameters stored in slot {self.store_slot} at "
+                                   f"teacher phase {self.store_phase:g} (a loaded controller starts at "
+                                   f"{self.stored_at:.2f} s's output)")
         if self.name != "learn" or not self.streaming:
             return
         st = a.status
@@ -77,10 +94,13 @@ class Scenario:
             self.switched_at = a.t
             if st["mode"] != 3:
                 self._queue.append((CMD_FREE_RUN, 0))
-            if self.store_slot is not None:
+            if self.store_slot is not None and self.store_phase is not None and self.store_period > 0:
+                self._store_pending = True
+            elif self.store_slot is not None:
                 self._queue.append((CMD_STORE, self.store_slot))
+                self.stored_at = a.t + self.tick_s
             self.events.append(f"tick {a.k} (t = {a.t:.2f} s): teacher no longer needed -> free running"
-                               + (f", parameters stored in slot {self.store_slot}" if self.store_slot is not None else ""))
+                               + (f", parameters stored in slot {self.store_slot}" if self.stored_at is not None else ""))
 
     @property
     def teacher_ticks(self) -> int:
