@@ -33,6 +33,10 @@ import numpy.typing as npt
 LEG_JOINTS = tuple(f"{s}lj{k}" for s in "rl" for k in range(1, 7))
 GOAL_DISTANCE_M = 25.0
 CHUNK_STEPS = 5   # progress is sampled every 5 steps (0.1 s) for the 25 m crossing
+# Seed of the held-out start conditions of the open-loop figures a teacher file carries (the
+# search draws its own, per generation, from its --seed).
+HELD_OUT_SEED = 20261214
+DEFAULT_RAMP_S = 0.5
 
 TargetFn = Callable[[npt.NDArray[np.float64], float], npt.NDArray[np.float64]]   # (times, phase0) -> (n, 22)
 
@@ -185,16 +189,31 @@ class Summary:
 
 
 def evaluate(targets_fn_factory: Callable[[Sequence[str]], TargetFn], seconds: float, starts: int, seed: int,
-             ramp_s: float = 0.5, progress: bool = True) -> Summary:
+             ramp_s: float = 0.5, progress: bool = True, servo_kp: float | None = None) -> Summary:
     from tqdm import tqdm
 
+    from sim.options import WorldOptions
     from sim.world import World
-    w = World()
+    w = World(WorldOptions() if servo_kp is None else WorldOptions(servo_kp=servo_kp))
     fn = targets_fn_factory(w.joint_names)
     runs = []
     for c in tqdm(start_conditions(starts, seed), desc="open-loop walks", unit="walk", disable=not progress):
         runs.append(play(w, fn, seconds, c, ramp_s))
     return Summary(runs)
+
+
+def measure_params(gait, meta: dict[str, object], seconds: float = 30.0, starts: int = 5,  # noqa: ANN001 - Gait
+                   seed: int = HELD_OUT_SEED, ramp_s: float = DEFAULT_RAMP_S, progress: bool = True,
+                   servo_kp: float | None = None) -> tuple[dict[str, object], Summary]:
+    """The open-loop figures of the teacher file that `gait` + `meta` make: its rows are played
+    (not the analytic gait), so the figures are those of the committed CSV."""
+    from teachers.gait import teacher_from_params
+    from teachers.teacher_file import format_teacher, parse_teacher
+    # through the file's text: the rows played are the 9-decimal values the CSV holds, bit for bit
+    tch = parse_teacher(format_teacher(teacher_from_params(gait, meta)))
+    s = evaluate(lambda names: teacher_targets(tch, names), seconds, starts, seed, ramp_s, progress, servo_kp)
+    extra = {} if servo_kp is None else {"servo_kp": servo_kp}
+    return {**s.as_meta(), "ramp_s": ramp_s, "conditions_seed": seed, **extra}, s
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -203,9 +222,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("file", help="teacher CSV, or gait parameter JSON (teachers.search output)")
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--starts", type=int, default=5, help="start conditions (0 = nominal)")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the start conditions")
-    ap.add_argument("--ramp", type=float, default=0.5, help="blend-in time, s")
+    ap.add_argument("--seed", type=int, default=HELD_OUT_SEED,
+                    help=f"seed of the start conditions (default {HELD_OUT_SEED}, the held-out ones of the teacher files)")
+    ap.add_argument("--ramp", type=float, default=None,
+                    help=f"blend-in time, s (default: the file's open_loop.ramp_s, else {DEFAULT_RAMP_S})")
+    ap.add_argument("--servo-kp", type=float, default=None,
+                    help="servo gain of the simulator, 1/s (default: the file's open_loop.servo_kp, else the simulator's)")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON too")
+    ap.add_argument("--update", action="store_true",
+                    help="(gait parameter JSON only) measure the teacher file it makes and store the figures "
+                         "as its open_loop / falls metadata (then regenerate the CSV with teachers.gait)")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     if not (a.seconds > 0 and a.starts >= 1):
@@ -214,16 +240,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         if a.file.endswith(".json"):
             from teachers.gait import load_params
-            gait, _ = load_params(a.file)
+            gait, meta = load_params(a.file)
+            recorded = dict(meta.get("open_loop") or {})  # type: ignore[call-overload]
             factory = lambda names: gait_targets(gait, names)  # noqa: E731
         else:
             from teachers.teacher_file import read_teacher
             tch = read_teacher(a.file)
+            recorded = json.loads(tch.metadata.get("open_loop", "{}"))
             factory = lambda names: teacher_targets(tch, names)  # noqa: E731
-    except ValueError as e:   # GaitError, TeacherFileError: one line
+    except (ValueError, json.JSONDecodeError) as e:   # GaitError, TeacherFileError: one line
         print(str(e), file=sys.stderr)
         return 1
-    s = evaluate(factory, a.seconds, a.starts, a.seed, a.ramp, progress=not a.no_progress)
+    # by default the file is played as its figures were measured (blend-in time, servo gain)
+    ramp = a.ramp if a.ramp is not None else float(recorded.get("ramp_s", DEFAULT_RAMP_S))
+    kp = a.servo_kp if a.servo_kp is not None else recorded.get("servo_kp")
+    if a.update:
+        if not a.file.endswith(".json"):
+            print("walk_eval: --update needs a gait parameter JSON file", file=sys.stderr)
+            return 2
+        from teachers.gait import save_params
+        ol, s = measure_params(gait, meta, a.seconds, a.starts, a.seed, float(ramp), not a.no_progress, kp)
+        meta = {**meta, "open_loop": ol, "falls": f"{s.falls}/{len(s.runs)}"}
+        for c, r in zip(start_conditions(a.starts, a.seed), s.runs):
+            print(f"{c.describe()}\n  -> {r.line()}")
+        save_params(a.file, gait, meta)
+        print(f"walk_eval: {a.file}: updated open_loop: " + json.dumps(ol, sort_keys=True))
+        return 0
+    s = evaluate(factory, a.seconds, a.starts, a.seed, float(ramp), progress=not a.no_progress, servo_kp=kp)
     for c, r in zip(start_conditions(a.starts, a.seed), s.runs):
         print(f"{c.describe()}\n  -> {r.line()}")
     print(f"walk_eval: {a.file}: falls {s.falls}/{len(s.runs)}; " + json.dumps(s.as_meta(), sort_keys=True))
