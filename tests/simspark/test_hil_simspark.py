@@ -71,7 +71,10 @@ def _expected(joint: str, q: float, target: float, v_prev: float, limits: dict) 
 
 
 def test_the_firmware_drives_the_servers_nao_through_the_bus(tmp_path: Path) -> None:
-    fs = FakeServer(mode="sync").start()
+    # grace: the fake waits up to 10 s for the answer to its last message before the next cycle, so
+    # each answer belongs to exactly one perception even on a loaded machine (a real server's cycle
+    # would go on one message ahead; that case is checked in test_trajectory.py)
+    fs = FakeServer(mode="sync", grace=10.0).start()
     try:
         res = _run(tmp_path, fs, "play", scenario="play", seconds=3.0, teacher=WALK)
     finally:
