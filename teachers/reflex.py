@@ -25,8 +25,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from teachers.walk_eval import (GOAL_DISTANCE_M, StartCondition, Summary, WalkResult, _smoothstep,
-                                start_conditions, teacher_targets)
+from teachers.walk_eval import (GOAL_DISTANCE_M, StartCondition, Summary, WalkResult,
+                                start_conditions, start_walk, teacher_targets)
 
 HIP_JOINTS = ("llj3", "rlj3")
 
@@ -34,18 +34,7 @@ HIP_JOINTS = ("llj3", "rlj3")
 def play_with_reflex(world, teacher, seconds: float, cond: StartCondition, gain: float,  # noqa: ANN001
                      u_max: float = 0.3, ramp_s: float = 0.5, actuator: str = "step") -> WalkResult:
     from sim.rollout import outcome
-    names = world.joint_names
-    dt = world.options.dt
-    n = int(round(seconds / dt))
-    start_pose = np.zeros(len(names))
-    for j, v in cond.joint_offset.items():
-        start_pose[names.index(j)] = v
-    world.reset(heading_deg=cond.heading_deg, settle_s=cond.settle_s,
-                targets=start_pose if cond.settle_s > 0 else None)
-    times = (np.arange(n) + 1) * dt
-    q = teacher_targets(teacher, names)(times, cond.phase0)
-    a = _smoothstep(times / ramp_s)[:, None] if ramp_s > 0 else np.ones((n, 1))
-    q = (1.0 - a) * start_pose[None, :] + a * q
+    names, dt, n, q, a = start_walk(world, teacher_targets(teacher, world.joint_names), seconds, cond, ramp_s)
     il, ir = names.index("llj3"), names.index("rlj3")
     yl, yr = names.index("llj1"), names.index("rlj1")
     base_yl, base_yr = q[:, yl].copy(), q[:, yr].copy()

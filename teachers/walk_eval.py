@@ -105,10 +105,10 @@ def _smoothstep(x: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return x * x * (3.0 - 2.0 * x)
 
 
-def play(world, targets_fn: TargetFn, seconds: float, cond: StartCondition = StartCondition(),  # noqa: ANN001
-         ramp_s: float = 0.5) -> WalkResult:
-    """Reset `world` (a sim.world.World) for `cond`, blend the gait in and play it for `seconds`."""
-    from sim.rollout import outcome
+def start_walk(world, targets_fn: TargetFn, seconds: float, cond: StartCondition,  # noqa: ANN001
+               ramp_s: float) -> tuple[list[str], float, int, np.ndarray, np.ndarray]:
+    """Reset `world` for `cond` and return (joint names, dt, steps, targets (steps x joints), blend
+    weight (steps x 1)): the gait blended in from the start pose over `ramp_s`."""
     names = world.joint_names
     dt = world.options.dt
     n = int(round(seconds / dt))
@@ -120,7 +120,14 @@ def play(world, targets_fn: TargetFn, seconds: float, cond: StartCondition = Sta
     times = (np.arange(n) + 1) * dt
     q = targets_fn(times, cond.phase0)
     a = _smoothstep(times / ramp_s)[:, None] if ramp_s > 0 else np.ones((n, 1))
-    q = (1.0 - a) * start_pose[None, :] + a * q
+    return names, dt, n, (1.0 - a) * start_pose[None, :] + a * q, a
+
+
+def play(world, targets_fn: TargetFn, seconds: float, cond: StartCondition = StartCondition(),  # noqa: ANN001
+         ramp_s: float = 0.5) -> WalkResult:
+    """Reset `world` (a sim.world.World) for `cond`, blend the gait in and play it for `seconds`."""
+    from sim.rollout import outcome
+    names, dt, n, q, _ = start_walk(world, targets_fn, seconds, cond, ramp_s)
     push_step = int(round(cond.push_at_s / dt)) if cond.push_s > 0 else -1
     t_goal = lat_goal = None
     max_lat = 0.0
