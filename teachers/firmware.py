@@ -41,7 +41,7 @@ CORE = ROOT / "firmware" / "core"
 BUILD = Path(os.environ.get("CPGWALK_PY_BUILD", str(ROOT / "build" / "py")))
 CC = os.environ.get("CC", "cc")
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror", "-O2", "-fPIC"]
-HEADERS = ["fix.h", "cpg_osc.h", "cpg_pattern.h", "cpg.h"]
+HEADERS = ["fix.h", "cpg_osc.h", "cpg_pattern.h", "cpg.h", "hdg.h"]
 Q27 = float(1 << 27)
 
 # Batch driver compiled into the module (not part of the firmware): runs n ticks of a
@@ -49,6 +49,7 @@ Q27 = float(1 << 27)
 # teacher_off_when_free the teacher is withheld from the first tick the controller is FREE.
 HARNESS = r"""
 #include "cpg.h"
+#include "hdg.h"
 static int cpgpy_run(cpg_t *c, const int32_t *teach, const uint8_t *valid, uint32_t n_ticks,
                      int teacher_off_when_free, int32_t *out, uint8_t *mode)
 {
@@ -116,7 +117,7 @@ def _cdef(tmp: Path, dflags: list[str]) -> str:
     text = "\n".join(line for line in text.splitlines() if "fix_arith_shift_check" not in line)
     consts = []
     for n in HEADERS:
-        for m in re.finditer(r"^#define[ \t]+((?:CPG|FIX)_[A-Z0-9_]+)[ \t]+(\S.*)$", (CORE / n).read_text(), re.M):
+        for m in re.finditer(r"^#define[ \t]+((?:CPG|FIX|HDG)_[A-Z0-9_]+)[ \t]+(\S.*)$", (CORE / n).read_text(), re.M):
             if "(" in m.group(1) or re.search(r"\b(static|inline)\b|\"", m.group(2)):
                 continue  # function-like or not an integer constant
             consts.append(f"#define {m.group(1)} ...")

@@ -73,6 +73,7 @@ static int check_config(const ctrl_config_t *cfg)
 int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
 {
     cpg_config_t cc;
+    hdg_config_t hc;
     unsigned i;
     int rc;
     if (c == 0 || cfg == 0 || port == 0 || port->can_tx == 0)
@@ -96,6 +97,13 @@ int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
     }
     if (cpg_init(&c->cpg, &cc) != CPG_OK)
         return CTRL_E_CPG;
+    hc.gain_q24 = cfg->hdg.gain_q24;
+    hc.gain_i_q24 = cfg->hdg.gain_i_q24;
+    hc.u_max_q27 = cfg->hdg.u_max_q27;
+    hc.tick_us = cfg->tick_us;
+    if (hdg_init(&c->hdg, &hc) != HDG_OK)
+        return CTRL_E_CONFIG;
+    c->hdg_on = (uint8_t)(hdg_active(&hc) ? 1u : 0u);
     for (i = 0u; i < PROTO_N_SERVOS; i++)
         c->target[i] = cfg->home[i];
     return CTRL_OK;
@@ -213,6 +221,7 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
         return CTRL_RX_NONE;
     case PROTO_MSG_IMU_GYRO:
         c->gyro = m.u.vec3;
+        c->gyro_seen = 1u;
         return CTRL_RX_NONE;
     case PROTO_MSG_IMU_ACCEL:
         c->accel = m.u.vec3;
@@ -251,6 +260,8 @@ int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg)
     switch (command) {
     case PROTO_CMD_LEARN:
         rc = cpg_learn(&c->cpg);
+        if (rc == CPG_OK)
+            hdg_reset(&c->hdg); /* a new walk: heading and its integral from 0 */
         break;
     case PROTO_CMD_STOP:
         rc = cpg_stop(&c->cpg);
@@ -374,6 +385,35 @@ static uint16_t q16_to_e3(int32_t v) /* Q15.16 -> 1e-3 units, >= 0, saturated */
     return r > 0xFFFF ? (uint16_t)0xFFFFu : (uint16_t)r;
 }
 
+/* step 3a, the heading reflex: integrate the yaw rate if it answered the previous SYNC, then
+ * turn one foot out on the hip yaw-pitch joints, around the CPG's output or the home posture */
+static void heading_reflex(ctrl_t *c, uint8_t prev)
+{
+    static const uint8_t lj1[2] = {CTRL_JOINT_RLJ1, CTRL_JOINT_LLJ1};
+    int32_t u, off[2], base;
+    unsigned s, i, j;
+    const int fresh = c->gyro_seen && c->gyro.counter == prev;
+    if (c->gyro_seen && !fresh)
+        c->n.rx_lost = sat_inc(c->n.rx_lost); /* an input we use that missed its tick */
+    (void)hdg_tick(&c->hdg, c->gyro.z, fresh, &u); /* arguments valid: cannot fail */
+    if (!fresh) {
+        hdg_status_t st;
+        hdg_get_status(&c->hdg, &st);
+        if (decade(st.stale))
+            LOG(c, PORT_LOG_WARN, "heading reflex: no fresh IMU_GYRO, heading held (a=tick, b=stale ticks)",
+                c->n.ticks + 1u, st.stale);
+    }
+    hdg_offsets(u, &off[0], &off[1]);
+    for (s = 0u; s < 2u; s++) {
+        j = lj1[s];
+        base = fix_from_pos_bus(&c->fx, c->cfg.home[j]);
+        for (i = 0u; i < c->cfg.n_joints; i++)
+            if (c->cfg.joint[i] == j)
+                base = c->out_q27[i];
+        c->target[j] = clamp_joint(j, fix_to_pos_bus(&c->fx, fix_add(&c->fx, base, off[s])));
+    }
+}
+
 uint8_t ctrl_next_counter(const ctrl_t *c)
 {
     return proto_sync_next(c == 0 ? 0u : c->counter);
@@ -425,6 +465,9 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
                     unsigned j = c->cfg.joint[i];
                     c->target[j] = clamp_joint(j, fix_to_pos_bus(&c->fx, c->out_q27[i]));
                 }
+            /* 3a. the heading reflex (off: nothing at all happens here) */
+            if (c->cpg_active && c->hdg_on)
+                heading_reflex(c, prev);
         }
     }
 

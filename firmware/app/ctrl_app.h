@@ -15,6 +15,13 @@
  *      is not ticked), the last posture is held (same targets, hold bit set), EMCY 0x8250 is sent,
  *      and only CTRL_CMD resume releases it;
  *   3. cpg_tick() with the teacher sample (or none), outputs clamped to the joint limits;
+ *   3a. the heading reflex (hdg.h; only with cfg.hdg set, and only while the CPG is active and
+ *      the posture is not held): the latched IMU_GYRO z rate is integrated when it is fresh (its
+ *      counter echoes p, as above; a stale one is not integrated), and the output u turns one
+ *      foot out: target[rlj1] = base - max(u, 0), target[llj1] = base - max(-u, 0), clamped to
+ *      the joint limits, where base is the CPG's output for that joint if the CPG drives it, else
+ *      home. Held, it is frozen (no integration, lj1 targets as they were). Its state is reset at
+ *      init and by CTRL_CMD learn (the heading is "since the walk started");
  *   4. SERVO_CMD to all 22 servos, [heartbeat], [EMCY], CTRL_DIAG, CTRL_STATUS (always the last
  *      frame of a tick), [SYNC k when the controller is the SYNC producer].
  * Deterministic: the same frames in the same order give the same transmitted frames.
@@ -26,6 +33,7 @@
 
 #include <stdint.h>
 #include "cpg.h"
+#include "hdg.h"
 #include "port.h"
 #include "proto.h"
 
@@ -35,10 +43,13 @@ extern "C" {
 
 #define CTRL_OK 0
 #define CTRL_E_NULL (-1)
-#define CTRL_E_CONFIG (-2) /* bad ctrl_config_t field */
+#define CTRL_E_CONFIG (-2) /* bad ctrl_config_t field (also a cfg.hdg value hdg_init refuses) */
 #define CTRL_E_CPG (-3)    /* cpg_init refused the derived configuration */
 
 #define CTRL_CMD_QUEUE 8u
+/* canonical indices of the joints the heading reflex turns: the hip yaw-pitch joints */
+#define CTRL_JOINT_RLJ1 10u
+#define CTRL_JOINT_LLJ1 16u
 /* frames of one tick: 22 servo targets, heartbeat, EMCY, NMT, diag, status, SYNC */
 #define CTRL_TX_MAX (PROTO_N_SERVOS + 6u)
 
@@ -47,6 +58,14 @@ extern "C" {
 #define CTRL_RX_SYNC 1      /* a new SYNC: call ctrl_tick(c, counter) (lockstep) */
 #define CTRL_RX_SYNC_DUP 2  /* the last tick's SYNC again: call ctrl_retransmit() (lockstep) */
 #define CTRL_RX_MALFORMED 3 /* counted and ignored */
+
+/* The heading reflex (hdg.h, reference teachers/heading.py). All 0 (the default) = off: then the
+ * application behaves exactly as without it. Off too when both gains are 0, or u_max is 0. */
+typedef struct {
+    int32_t gain_q24;   /* rad of toe-out per rad of heading, 0..64 (Q7.24) */
+    int32_t gain_i_q24; /* rad of toe-out per rad s of integrated heading, 0..64 (Q7.24) */
+    int32_t u_max_q27;  /* the largest toe-out, 0..0.5 rad (Q4.27) */
+} ctrl_hdg_config_t;
 
 typedef struct {
     uint8_t layout;                 /* cpg_layout_t */
@@ -60,6 +79,7 @@ typedef struct {
     uint16_t heartbeat_ticks;       /* controller heartbeat period in ticks, 0 = none */
     int16_t home[PROTO_N_SERVOS];   /* posture before the CPG runs and for joints it does not
                                        drive, 1e-4 rad, inside the limits */
+    ctrl_hdg_config_t hdg;          /* heading reflex, off by default (all 0) */
 } ctrl_config_t;
 
 typedef struct {
@@ -73,6 +93,9 @@ typedef struct {
     cpg_t cpg;
     cpg_params_t params;            /* scratch for store/load */
     fix_ctx_t fx;                   /* the application's own conversions (overflow counted) */
+    hdg_t hdg;                      /* the heading reflex (used when hdg_on) */
+    uint8_t hdg_on;                 /* cfg.hdg can give a nonzero output */
+    uint8_t gyro_seen;              /* an IMU_GYRO frame has been latched */
     uint8_t started;                /* a tick has run */
     uint8_t counter;                /* SYNC counter of the last tick, 0 before the first */
     uint8_t hold;                   /* posture held (watchdog or hold command) */
@@ -102,7 +125,8 @@ typedef struct {
 } ctrl_t;
 
 /* Defaults: two-layer CPG on the six pitch joints (rlj3 rlj4 rlj5 llj3 llj4 llj5, rhythm from
- * rlj3), 20 ms tick, all 22 servos watched, watchdog 3 ticks, heartbeat every 50 ticks, home 0. */
+ * rlj3), 20 ms tick, all 22 servos watched, watchdog 3 ticks, heartbeat every 50 ticks, home 0,
+ * heading reflex off. */
 void ctrl_default_config(ctrl_config_t *cfg);
 /* Validates cfg, initialises c (IDLE, posture = home). port must outlive c. */
 int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port);

@@ -27,6 +27,12 @@ For each target (m4f = Cortex-M4F on QEMU mps2-an386, m0 = Cortex-M0 on QEMU mic
                                                22 servo targets, status, diagnostics frames encoded
                                                and queued) on the recorded CAN frames of app_6j.elf
   <t>_stack_app_measured_bytes                what the application replay really used (stack painting)
+  <t>_instr_hdg_tick / _stale / _max          one hdg_tick() of the heading reflex (hdg_bench.elf, gains
+                                               0.5, 0.5, u_max 0.1, a random +-4 rad/s yaw rate): mean over
+                                               the fresh samples, over the stale ones, worst; its outputs
+                                               are checked against the same sequence run on the host. The
+                                               application's tick with the reflex on costs about
+                                               _instr_app_tick_* + this + the two lj1 targets' conversions
   m0_tick_share_lmul_6j                       share of the 6-joint tick's instructions spent in the 64-bit
                                                multiply helper (plugin profile mode; python -m
                                                tests.cross.profile shows the whole table)
@@ -133,6 +139,7 @@ def bench_target(target: str, tmp: Path) -> None:
         report(f"{p}_double_over_fixed_{n}j_learn", round(d_learn / f_learn, 2), "x")
         report(f"{p}_double_over_fixed_{n}j_free", round(d_free / f_free, 2), "x")
     bench_app(target, out, tmp)
+    bench_hdg(target, out, tmp)
     if target == "cortex-m0":
         # where the 6-joint tick's instructions go: the 64-bit multiply helper's share (ARMv6-M has
         # no 32x32->64 multiply; the M4F does it inline with SMULL)
@@ -155,6 +162,51 @@ def bench_app(target: str, out: Path, tmp: Path) -> None:
     report(f"{p}_instr_app_tick_6j_free", round(statistics.fmean(counts[learn + 1:]), 1), "instr")
     report(f"{p}_instr_app_tick_6j_max", max(counts), "instr")
     report(f"{p}_stack_app_measured_bytes", int(log["stack_high_water_bytes"]), "bytes")
+
+
+HDG_TICKS = 3000  # hdg_runner.c: HDG_BENCH_TICKS
+
+
+def hdg_reference() -> dict[str, int]:
+    """hdg_runner.c's sequence through the host build of the same core (teachers.firmware)."""
+    from teachers.firmware import load
+
+    ffi, lib = load()
+    cfg = ffi.new("hdg_config_t *", {"gain_q24": 1 << 23, "gain_i_q24": 1 << 23, "u_max_q27": 13421773,
+                                      "tick_us": 20000})
+    h = ffi.new("hdg_t *")
+    if lib.hdg_init(h, cfg) != 0:
+        raise ValueError("hdg_init refused the benchmark's configuration")
+    u = ffi.new("int32_t *")
+    x, u_sum = 12345, 0
+    for t in range(HDG_TICKS):
+        x = (x * 1664525 + 1013904223) & 0xFFFFFFFF
+        lib.hdg_tick(h, ((x >> 16) & 0x1FFF) - 4096, int((t & 15) != 15), u)
+        u_sum = (u_sum + (u[0] & 0xFFFFFFFF)) & 0xFFFFFFFF
+    st = ffi.new("hdg_status_t *")
+    lib.hdg_get_status(h, st)
+    return {"ticks": HDG_TICKS, "u_sum": u_sum, "psi_q27": st.psi_q27, "u_q27": u[0]}
+
+
+def bench_hdg(target: str, out: Path, tmp: Path) -> None:
+    """Instructions per hdg_tick() (the heading reflex) on the target."""
+    import re
+
+    p = cross.SHORT[target]
+    run = cross.run_qemu(target, out / "hdg_bench.elf", tmp / "hdg", count=True)
+    if run.returncode != 0:
+        raise cross.CrossError(f"{target} hdg_bench exited {run.returncode}: {run.stdout[-500:]}")
+    m = re.search(r"hdg: (.*)", run.stdout)
+    got = {k: int(v) for k, v in re.findall(r"(\w+)=(-?\d+)", m.group(1))} if m else {}
+    want = hdg_reference()
+    if got != want:
+        raise cross.CrossError(f"{target} hdg_bench computed {got}, the host build {want}")
+    counts = tick_counts(run)
+    fresh = [c for t, c in enumerate(counts) if (t & 15) != 15]
+    stale = [c for t, c in enumerate(counts) if (t & 15) == 15]
+    report(f"{p}_instr_hdg_tick", round(statistics.fmean(fresh), 1), "instr")
+    report(f"{p}_instr_hdg_tick_stale", round(statistics.fmean(stale), 1), "instr")
+    report(f"{p}_instr_hdg_tick_max", max(counts), "instr")
 
 
 def core_text(out: Path) -> int:

@@ -13,6 +13,7 @@
 #                          through semihosting, checks itself against the host run (exit status)
 #   app_6j.elf             the whole application on recorded CAN frames, checks itself likewise
 #   double_<N>j.elf        benchmark only: the same CPG tick in double precision (bench/)
+#   hdg_bench.elf          benchmark only: hdg_tick() (the heading reflex) between markers (bench/)
 #   selftest.elf           start-up/semihosting/fault/marker/multiply self-test, no controller
 # Host side (target independent, under build/firmware/):
 #   golden-host/           the golden runners, the double runners and the frame recorder built for
@@ -99,7 +100,8 @@ CM_PROTO_OBJS := $(patsubst %.c,$(CM_OUT)/obj/proto/%.o,$(PROTO_SRCS))
 CM_APP_OBJS   := $(patsubst %.c,$(CM_OUT)/obj/app/%.o,$(APP_SRCS))
 CM_BOARD_OBJS := $(patsubst $(CM_DIR)/board/%.c,$(CM_OUT)/obj/board/%.o,$(wildcard $(CM_DIR)/board/*.c))
 CM_APP_INC    := -I$(CM_PROTO) -I$(CM_APP) -I$(CM_FW)/port -I$(CM_DIR)/board
-CM_ELFS := $(CM_OUT)/controller.elf $(CM_OUT)/controller_qemu.elf $(CM_OUT)/app_6j.elf $(CM_OUT)/selftest.elf $(foreach n,$(CM_JOINTS),$(CM_OUT)/golden_$(n)j.elf $(CM_OUT)/double_$(n)j.elf)
+CM_ELFS := $(CM_OUT)/controller.elf $(CM_OUT)/controller_qemu.elf $(CM_OUT)/app_6j.elf $(CM_OUT)/selftest.elf \
+           $(CM_OUT)/hdg_bench.elf $(foreach n,$(CM_JOINTS),$(CM_OUT)/golden_$(n)j.elf $(CM_OUT)/double_$(n)j.elf)
 CM_HOST_GOLDEN := $(foreach n,$(CM_JOINTS),$(CM_HOSTOUT)/golden_$(n)j $(CM_HOSTOUT)/double_$(n)j) \
                   $(CM_HOSTOUT)/app_record $(CM_HOSTOUT)/app_6j
 
@@ -214,6 +216,10 @@ $(CM_OUT)/double_%j.elf: CM_EXTRA_LIBS := -lm
 $(CM_OUT)/double_%j.elf: $(CM_DOUBLE_OBJS) $(CM_OUT)/obj/vectors/vectors_%j.o $(CM_RT_OBJS) $(CM_LD) $(CM_DIR)/ld/cortex-m-sections.ld
 	$(cm_link)
 
+# benchmark only: instructions per hdg_tick() of the heading reflex (bench/hdg_runner.c)
+$(CM_OUT)/hdg_bench.elf: $(CM_CORE_OBJS) $(CM_OUT)/obj/bench/hdg_runner.o $(CM_RT_OBJS) $(CM_LD) $(CM_DIR)/ld/cortex-m-sections.ld
+	$(cm_link)
+
 $(CM_HOSTOUT)/double_%j: $(CM_DIR)/bench/double_runner.c $(CM_DIR)/bench/cpg_double.c $(CM_DIR)/golden/golden_trace.c \
                          $(CM_DIR)/golden/golden_io_host.c $(wildcard $(CM_DIR)/bench/*.h $(CM_DIR)/golden/*.h) $(CM_VECOUT)/vectors_%j.c
 	@mkdir -p $(@D)
@@ -308,7 +314,7 @@ cm-print-config:
 .SECONDARY: $(CM_VECOUT)/teacher_walk6.csv \
             $(foreach n,$(CM_JOINTS),$(CM_VECOUT)/vectors_$(n)j.c $(CM_VECOUT)/expected_$(n)j.c \
               $(CM_OUT)/obj/vectors/vectors_$(n)j.o $(CM_OUT)/obj/vectors/expected_$(n)j.o) \
-            $(CM_CORE_OBJS) $(CM_RT_OBJS) $(CM_GOLDEN_OBJS) $(CM_DOUBLE_OBJS) \
+            $(CM_CORE_OBJS) $(CM_RT_OBJS) $(CM_GOLDEN_OBJS) $(CM_DOUBLE_OBJS) $(CM_OUT)/obj/bench/hdg_runner.o \
             $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_BOARD_OBJS) \
             $(CM_VECOUT)/app_frames_6j.c $(CM_VECOUT)/expected_app_6j.c $(CM_OUT)/obj/golden/app_runner.o \
             $(CM_OUT)/obj/golden/app_golden.o $(CM_OUT)/obj/vectors/app_frames_6j.o $(CM_OUT)/obj/vectors/expected_app_6j.o \

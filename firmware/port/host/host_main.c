@@ -222,6 +222,10 @@ static void usage(FILE *to)
         "  --nv-dir DIR             where store/load commands keep learned parameters\n"
         "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
         "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
+        "  --heading-reflex GAIN,GAIN_I,U_MAX   turn a foot out on rlj1/llj1 against the heading\n"
+        "                           integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
+        "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad,\n"
+        "                           decimal numbers, e.g. 0.5,0.5,0.1 (default off)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
         "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
@@ -239,6 +243,115 @@ static int parse_long(const char *opt, const char *s, long lo, long hi, long *ou
         return -1;
     }
     *out = v;
+    return 0;
+}
+
+/* A non-negative decimal number ("0.5", ".5", "2", "1e-05": what Python's %g writes) to fixed
+ * point with `frac` fraction bits, rounded to nearest, without floating point: the digits are an
+ * integer mantissa times a power of ten. Returns 0 and *out, or -1 when s is not such a number
+ * or exceeds max_fixed (> 0). */
+static int decimal_to_fixed(const char *s, unsigned frac, int32_t max_fixed, int32_t *out)
+{
+    const uint64_t max_int = ((uint64_t)max_fixed >> frac) + 1u; /* an integer value above: too big */
+    uint64_t mant = 0u, num, den = 1u;
+    int exp10 = 0, digits = 0, sig = 0, point = 0, eneg = 0, e = 0;
+    const char *p = s;
+    for (;; p++) {
+        if (*p >= '0' && *p <= '9') {
+            digits++;
+            if (sig < 10) { /* 10 significant digits (< 2^34): far below the Q7.24 / Q4.27 LSB */
+                if (mant != 0u || *p != '0')
+                    sig++;
+                mant = mant * 10u + (uint64_t)(*p - '0');
+                if (point)
+                    exp10--;
+            } else if (!point) {
+                exp10++; /* an integer digit beyond the kept ones */
+            }
+        } else if (*p == '.' && !point) {
+            point = 1;
+        } else {
+            break;
+        }
+    }
+    if (digits == 0)
+        return -1;
+    if (*p == 'e' || *p == 'E') {
+        p++;
+        if (*p == '+' || *p == '-')
+            eneg = *p++ == '-';
+        if (*p < '0' || *p > '9')
+            return -1;
+        for (; *p >= '0' && *p <= '9'; p++)
+            if (e < 1000)
+                e = e * 10 + (*p - '0');
+        exp10 += eneg ? -e : e;
+    }
+    if (*p != '\0')
+        return -1;
+    /* value = mant * 10^exp10 */
+    if (exp10 >= 0) {
+        for (; exp10 > 0 && mant != 0u; exp10--) {
+            if (mant > max_int)
+                return -1;
+            mant *= 10u;
+        }
+        if (mant > max_int)
+            return -1;
+        num = mant << frac; /* <= 65 * 2^27 */
+    } else {
+        num = mant << frac; /* mant < 10^10 < 2^34: < 2^61 */
+        for (; exp10 < 0; exp10++) {
+            if (den >= 10000000000000000000ull) { /* 10^19 > 4 num: rounds to 0 */
+                num = 0u;
+                den = 1u;
+                break;
+            }
+            den *= 10u;
+        }
+    }
+    num = (num + den / 2u) / den; /* host code: a 64-bit division is fine here */
+    if (num > (uint64_t)max_fixed)
+        return -1;
+    *out = (int32_t)num;
+    return 0;
+}
+
+/* --heading-reflex GAIN,GAIN_I,U_MAX -> cfg->hdg */
+static int parse_heading(const char *opt, const char *s, ctrl_hdg_config_t *h)
+{
+    static const char *const names[3] = {"GAIN", "GAIN_I", "U_MAX"};
+    char buf[128], *part[3], *comma;
+    int32_t v[3];
+    unsigned k;
+    if (strlen(s) >= sizeof buf) {
+        say("error", "option %s: '%s' is too long", opt, s);
+        return -1;
+    }
+    strcpy(buf, s);
+    part[0] = buf;
+    for (k = 1u; k < 3u; k++) {
+        comma = strchr(part[k - 1u], ',');
+        if (comma == NULL)
+            break;
+        *comma = '\0';
+        part[k] = comma + 1;
+    }
+    if (k < 3u || strchr(part[2], ',') != NULL) {
+        say("error", "option %s: '%s' is not GAIN,GAIN_I,U_MAX (three decimal numbers, e.g. 0.5,0.5,0.1)", opt, s);
+        return -1;
+    }
+    for (k = 0u; k < 3u; k++) {
+        const int is_u = k == 2u;
+        if (decimal_to_fixed(part[k], is_u ? 27u : 24u, is_u ? HDG_U_MAX_MAX_Q27 : HDG_GAIN_MAX_Q24, &v[k]) < 0) {
+            say("error", "option %s: %s '%s' is not a decimal number in %s", opt, names[k], part[k],
+                is_u ? "0..0.5 (rad)" : "0..64");
+            return -1;
+        }
+    }
+    h->gain_q24 = v[0];
+    h->gain_i_q24 = v[1];
+    h->u_max_q27 = v[2];
     return 0;
 }
 
@@ -279,7 +392,7 @@ static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned m
 static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
-           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_HB, O_NV, O_LEARN, O_LOAD };
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -291,6 +404,7 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"watchdog-ticks", required_argument, 0, O_WDT},
         {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
         {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
+        {"heading-reflex", required_argument, 0, O_HEADING},
         {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     const char *rhythm = NULL;
     long v;
@@ -382,6 +496,9 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         case O_LOAD:
             if (parse_long("--load", optarg, 0, 3, &v) < 0) return -1;
             o->load_slot = (int)v;
+            break;
+        case O_HEADING:
+            if (parse_heading("--heading-reflex", optarg, &o->cfg.hdg) < 0) return -1;
             break;
         case 'v': o->verbose = 1; break;
         case 'h': usage(stdout); exit(0);
