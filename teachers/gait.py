@@ -52,8 +52,15 @@ JOINT_SETS: dict[str, tuple[str, ...]] = {
 MIRROR: dict[str, float] = {"lj1": 1.0, "lj2": -1.0, "lj3": 1.0, "lj4": 1.0, "lj5": 1.0, "lj6": -1.0}
 PERIOD_RANGE_S = (0.15, 0.8)
 ARM_PITCH_RANGE = (-2.0, 0.5)   # rad, shoulder pitch posture (search bound)
-# The speed limit the teacher must respect: SimSpark's motor limit (hingejoint.rsg, 351.77 deg/s).
+# SimSpark's motor speed limit (hingejoint.rsg, 351.77 deg/s): what the joints themselves can do.
 SPEED_LIMIT = MAX_SPEED_RAD_S
+# A teacher is a stream of servo *targets*, not joint angles: the servo clamps the joint's velocity
+# at SPEED_LIMIT, and the fast gaits use that (their targets run ahead of the joint, which then moves
+# at the clamp for most of a stride, like the quick open-loop gaits on the RoboCup 3D server; a
+# gait whose targets respect SPEED_LIMIT can only sweep 2 vmax / omega instead of vmax T / 2, i.e.
+# short steps at short periods). The bound on the targets is 5x the motor limit: beyond that a
+# target is a step, not a trajectory, and the CPG's readout would need many harmonics to follow it.
+TARGET_SPEED_LIMIT = 5.0 * SPEED_LIMIT
 # Samples per period used to check limits / speed: 2 * 3 harmonics need far fewer; 512 keeps the
 # sampled maximum within 0.01 % of the true one for these smooth curves.
 CHECK_SAMPLES = 512
@@ -190,34 +197,36 @@ class Gait:
         return out
 
     # ------------------------------------------------------------------ feasibility
-    def excess(self) -> dict[str, tuple[float, float]]:
-        """Per driven joint: (how far it leaves its limits, rad; how far its speed exceeds the
-        motor limit, rad/s), both 0 when it respects them. Sampled densely over one period."""
+    def excess(self, speed_limit: float = TARGET_SPEED_LIMIT) -> dict[str, tuple[float, float]]:
+        """Per driven joint: (how far it leaves its limits, rad; how far its target speed exceeds
+        `speed_limit`, rad/s), both 0 when it respects them. Sampled densely over one period."""
         t = np.arange(CHECK_SAMPLES) * (self.period / CHECK_SAMPLES)
         q, dq = self.angles(t), self.angles(t, deriv=True)
         out = {}
         for name in self.spec.joints:
             lim = JOINTS[name]
             over = max(0.0, float(q[name].max()) - lim.upper_rad, lim.lower_rad - float(q[name].min()))
-            fast = max(0.0, float(np.abs(dq[name]).max()) - SPEED_LIMIT)
+            fast = max(0.0, float(np.abs(dq[name]).max()) - speed_limit)
             out[name] = (over, fast)
         for name, v in self.posture.items():
             lim = JOINTS[name]
             out[name] = (max(0.0, v - lim.upper_rad, lim.lower_rad - v), 0.0)
         return out
 
-    def check(self) -> list[str]:
-        """Every violation as a readable string ([] = the gait is feasible)."""
+    def check(self, speed_limit: float = TARGET_SPEED_LIMIT) -> list[str]:
+        """Every violation as a readable string ([] = the gait is feasible): the period range, the
+        joint limits, and the targets' speed against `speed_limit` (rad/s; default
+        TARGET_SPEED_LIMIT, pass SPEED_LIMIT to ask for targets the joints can follow exactly)."""
         bad = []
         lo, hi = PERIOD_RANGE_S
         if not (math.isfinite(self.period) and lo <= self.period <= hi):
             bad.append(f"period {self.period!r} s outside [{lo}, {hi}]")
             return bad
-        for name, (over, fast) in self.excess().items():
+        for name, (over, fast) in self.excess(speed_limit).items():
             if over > 0:
                 bad.append(f"{name} leaves its limits by {over:.4f} rad")
             if fast > 0:
-                bad.append(f"{name} exceeds {SPEED_LIMIT:.4f} rad/s by {fast:.4f} rad/s")
+                bad.append(f"{name} target exceeds {speed_limit:.4f} rad/s by {fast:.4f} rad/s")
         return bad
 
     def peak_speed(self) -> dict[str, float]:
@@ -261,7 +270,7 @@ class Gait:
     def to_teacher(self, *, periods: int = 4, samples_per_period: int = 100,
                    metadata: Mapping[str, str] | None = None):  # -> Teacher (import kept local)
         """The gait as a teacher file: `periods` whole periods of `samples_per_period` samples.
-        Refuses a gait that violates a limit or the speed limit."""
+        Refuses a gait that violates a limit or the target speed bound (TARGET_SPEED_LIMIT)."""
         from teachers.teacher_file import Teacher
         bad = self.check()
         if bad:
@@ -302,7 +311,7 @@ def save_params(path: str | Path, gait: Gait, meta: Mapping[str, object]) -> Non
 
 
 # Metadata keys of a params file copied into the teacher CSV (each value one line).
-META_KEYS = ("seed", "search", "open_loop", "open_loop_runs", "falls")
+META_KEYS = ("seed", "search", "open_loop", "open_loop_runs", "falls", "heading_reflex")
 
 
 def teacher_from_params(gait: Gait, meta: Mapping[str, object]):  # -> Teacher
@@ -333,7 +342,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 print(f"{a.params}: {b}")
             peak = gait.peak_speed()
             print(f"{a.params}: {gait.spec.joint_set}, {gait.spec.harmonics} harmonics, period {gait.period:.4f} s, "
-                  f"peak speed {max(peak.values()):.3f} rad/s (limit {SPEED_LIMIT:.4f}): {'ok' if not bad else 'NOT feasible'}")
+                  f"peak target speed {max(peak.values()):.3f} rad/s (bound {TARGET_SPEED_LIMIT:.4f}; the joints "
+                  f"themselves are clamped at {SPEED_LIMIT:.4f}): {'ok' if not bad else 'NOT feasible'}")
             return 0 if not bad else 1
         tch = teacher_from_params(gait, meta)
         write_teacher(a.out, tch)        # validated by the reader's rules, then temp file + rename

@@ -5,7 +5,8 @@
         --sigma 0.3 --seconds 20 --generations 20                      # a second, longer stage
     python -m teachers.search --scheduler tcp://127.0.0.1:8786 ...     # an existing Dask cluster
 
-Every candidate gait is played open-loop from several perturbed start conditions
+Every candidate gait is played open-loop (or, with --heading-reflex, with the controller's heading
+reflex on the hip yaw-pitch joints: teachers.heading) from several perturbed start conditions
 (teachers.walk_eval: beam heading, start phase, initial joint offset, a push), each rollout an
 independent Dask task. By default a LocalCluster of --workers processes (one thread each) is
 started, bound to 127.0.0.1 with its dashboard off. The start conditions change every generation
@@ -17,7 +18,8 @@ Cost of one rollout of D seconds (lower is better):
     not fallen: -v + head |heading change| max(v, 0) (10/D) + lat |lateral| / D
     fallen:      fall + fall_time (1 - t_fall/D) - progress v_before_fall
 
-(v = forward distance / D in m/s; heading in rad; lateral in m). The heading term is scaled by
+(v = forward distance / D in m/s, capped at --w-speed-cap when that is > 0; heading in rad;
+lateral in m). The heading term is scaled by
 the speed: turning only costs while walking, so standing still straight (cost 0) never beats a
 turning walk, and the 10/D keeps the weight per second of walking the same for any D. A candidate's cost is (1 - worst) times the mean of
 its rollouts' costs plus `worst` times the worst one, plus a penalty for the repair that kept it inside
@@ -45,8 +47,9 @@ from typing import Any, Sequence
 import numpy as np
 
 from teachers import atomic
-from teachers.gait import (ARM_PITCH_RANGE, PERIOD_RANGE_S, SPEED_LIMIT, Gait, GaitError, GaitSpec,
+from teachers.gait import (ARM_PITCH_RANGE, PERIOD_RANGE_S, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec,
                            load_params, save_params, teacher_from_params)
+from teachers.heading import HeadingError, HeadingParams
 from teachers.nao_joints import JOINTS
 
 
@@ -61,9 +64,10 @@ class Weights:
     fall_time: float = 2.0
     progress: float = 0.3     # a fall after walking fast costs a little less
     worst: float = 0.5        # weight of the worst rollout against the mean
+    speed_cap: float = 0.0    # m/s; speed above it earns nothing (0 = no cap): buys margin instead
 
 
-SPEED_MARGIN = 0.97   # repaired gaits keep their peak speed below 97 % of the motor limit
+SPEED_MARGIN = 0.97   # repaired gaits keep their peak target speed below 97 % of the bound
 LIMIT_MARGIN = 0.02   # rad inside every joint limit
 W_REPAIR = 0.2     # small: the repair already makes every candidate feasible; this only keeps the search near the feasible set
 
@@ -100,11 +104,13 @@ def search_stds(spec: GaitSpec) -> np.ndarray:
     return np.array(out)
 
 
-def repair(gait: Gait) -> tuple[Gait, float]:
+def repair(gait: Gait, speed_limit: float = TARGET_SPEED_LIMIT) -> tuple[Gait, float]:
     """The nearest feasible gait by two cheap moves, and how much had to be moved:
-    per joint, scale the harmonics down until the peak speed is below SPEED_MARGIN of the motor
-    limit and the swing fits inside the limits (minus LIMIT_MARGIN); then shift the offset inside.
-    The period and the arm pitch are clipped to their ranges."""
+    per joint, scale the harmonics down until the peak target speed is below SPEED_MARGIN of
+    `speed_limit` (rad/s: the targets' bound, teachers.gait.TARGET_SPEED_LIMIT; the motor limit
+    SPEED_LIMIT asks for targets the joints can follow, which holds fast gaits back: the search's
+    --target-speed-limit) and the swing fits inside the limits (minus LIMIT_MARGIN); then shift the
+    offset inside. The period and the arm pitch are clipped to their ranges."""
     penalty = 0.0
     lo, hi = PERIOD_RANGE_S
     period = min(max(gait.period, lo + 1e-6), hi - 1e-6)
@@ -132,8 +138,8 @@ def repair(gait: Gait) -> tuple[Gait, float]:
         lo_j, hi_j = max(los), min(his)
         osc = ang[left] - c[0]
         scale = 1.0
-        if peak[left] > SPEED_MARGIN * SPEED_LIMIT:
-            scale = SPEED_MARGIN * SPEED_LIMIT / peak[left]
+        if peak[left] > SPEED_MARGIN * speed_limit:
+            scale = SPEED_MARGIN * speed_limit / peak[left]
         span = float(osc.max() - osc.min()) * scale
         if span > hi_j - lo_j:
             scale *= (hi_j - lo_j) / span
@@ -149,7 +155,7 @@ def rollout_cost(r: Any, seconds: float, w: Weights = Weights()) -> float:
     if r.fell:
         tf = r.fall_time if r.fall_time is not None else r.duration
         return w.fall + w.fall_time * (1.0 - tf / seconds) - w.progress * r.distance / max(tf, 1e-6)
-    v = r.speed
+    v = r.speed if w.speed_cap <= 0 else min(r.speed, w.speed_cap)
     return -v + w.head * abs(math.radians(r.heading_change_deg)) * max(v, 0.0) * 10.0 / seconds \
         + w.lat * abs(r.lateral) / seconds
 
@@ -163,9 +169,13 @@ _WORLD: Any = None
 
 
 def run_rollout(gait_json: dict[str, Any], cond: Any, seconds: float, ramp_s: float,
-                servo_kp: float | None = None) -> dict[str, Any]:
+                servo_kp: float | None = None, reflex: dict[str, float] | None = None,
+                as_file: bool = False) -> dict[str, Any]:
     """One rollout in a worker process (its World is built once per process and reused).
-    servo_kp: None = the simulator's default servo gain (an experiment knob, see --servo-kp)."""
+    servo_kp: None = the simulator's default servo gain; reflex: the heading reflex's parameters
+    (teachers.heading, as JSON) or None for a pure open-loop walk; as_file: play the rows of the
+    teacher file the gait makes (as committed: 9 decimals, interpolated between samples) instead
+    of the analytic gait. A walk is chaotic, so the final choice is made on what is committed."""
     global _WORLD
     from sim.options import WorldOptions
     from sim.world import World
@@ -174,7 +184,14 @@ def run_rollout(gait_json: dict[str, Any], cond: Any, seconds: float, ramp_s: fl
     if _WORLD is None or _WORLD.options != opts:
         _WORLD = World(opts)
     g = Gait.from_json(gait_json)
-    r = play(_WORLD, gait_targets(g, _WORLD.joint_names), seconds, cond, ramp_s)
+    hp = HeadingParams.from_json(reflex) if reflex is not None else None
+    if as_file:
+        from teachers.teacher_file import format_teacher, parse_teacher
+        from teachers.walk_eval import teacher_targets
+        fn = teacher_targets(parse_teacher(format_teacher(teacher_from_params(g, {}))), _WORLD.joint_names)
+    else:
+        fn = gait_targets(g, _WORLD.joint_names)
+    r = play(_WORLD, fn, seconds, cond, ramp_s, reflex=hp)
     return asdict(r)
 
 
@@ -227,6 +244,8 @@ class Settings:
     init: str | None
     weights: Weights = Weights()
     servo_kp: float | None = None
+    target_speed_limit: float = TARGET_SPEED_LIMIT
+    heading_reflex: dict[str, float] | None = None   # teachers.heading.HeadingParams.to_json()
 
 
 def _write_pickle(path: Path, obj: object) -> None:
@@ -253,13 +272,14 @@ def _plot(history: list[dict[str, Any]], path: Path) -> None:
     plt.close(fig)
 
 
-def evaluate_candidates(engine: Engine, xs: list[np.ndarray], spec: GaitSpec, conds: list[Any], seconds: float,
-                        ramp_s: float, bar: Any, w: Weights, servo_kp: float | None = None) -> list[dict[str, Any]]:
+def evaluate_candidates(engine: Engine, xs: list[np.ndarray], spec: GaitSpec, conds: list[Any], st: Settings,
+                        bar: Any) -> list[dict[str, Any]]:
     gaits = []
     for x in xs:
-        g, pen = repair(Gait.from_vector(spec, x))
+        g, pen = repair(Gait.from_vector(spec, x), st.target_speed_limit)
         gaits.append((g, pen))
-    items = [(g.to_json(), c, seconds, ramp_s, servo_kp) for g, _ in gaits for c in conds]
+    seconds, w = st.seconds, st.weights
+    items = [(g.to_json(), c, seconds, st.ramp_s, st.servo_kp, st.heading_reflex) for g, _ in gaits for c in conds]
     res = engine.map(run_rollout, items, bar)
     out = []
     for i, (g, pen) in enumerate(gaits):
@@ -302,7 +322,7 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
             g0 = g0.with_harmonics(spec.harmonics).with_joint_set(spec.joint_set)
         else:
             g0 = start_gait(spec)
-        g0, _ = repair(g0)
+        g0, _ = repair(g0, st.target_speed_limit)
         opts = {"seed": st.seed + 1, "popsize": st.popsize, "verbose": -9, "CMA_stds": list(search_stds(spec))}
         es = cma.CMAEvolutionStrategy(list(g0.to_vector()), st.sigma, opts)
         history, gen0, top = [], 0, []
@@ -312,7 +332,7 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
     for gen in range(gen0, st.generations):
         xs = [np.asarray(x) for x in es.ask()]
         conds = start_conditions(st.starts, seed=st.seed * 100003 + gen)
-        ev = evaluate_candidates(engine, xs, spec, conds, st.seconds, st.ramp_s, bar, st.weights, st.servo_kp)
+        ev = evaluate_candidates(engine, xs, spec, conds, st, bar)
         es.tell(xs, [e["cost"] for e in ev])
         costs = [e["cost"] for e in ev]
         b = ev[int(np.argmin(costs))]
@@ -328,12 +348,13 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
     bar.close()
     if history:
         _plot(history, out / "convergence.png")
-    # final check: the distribution mean and the best few, long walks from held-out starts
-    mean_gait, _ = repair(Gait.from_vector(spec, es.result.xfavorite))
+    # final check: the distribution mean and the best few, long walks from held-out starts, each
+    # played as the teacher file it would be (the figures then are those of the file)
+    mean_gait, _ = repair(Gait.from_vector(spec, es.result.xfavorite), st.target_speed_limit)
     cands = [("mean", mean_gait)] + [(f"best of gen {g}", Gait.from_json(j)) for _, g, j in top]
     conds = start_conditions(final_starts, seed=HELD_OUT_SEED)
     fbar = tqdm(total=len(cands) * len(conds), desc="final check", unit="walk", disable=not progress, dynamic_ncols=True)
-    items = [(g.to_json(), c, final_seconds, st.ramp_s, st.servo_kp) for _, g in cands for c in conds]
+    items = [(g.to_json(), c, final_seconds, st.ramp_s, st.servo_kp, st.heading_reflex, True) for _, g in cands for c in conds]
     res = engine.map(run_rollout, items, fbar)
     fbar.close()
     scored = []
@@ -349,10 +370,12 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
     # the figures the teacher file carries: its own rows played (not the analytic gait), in process
     from teachers.walk_eval import measure_params
     base = {"seed": st.seed}
+    reflex = HeadingParams.from_json(st.heading_reflex) if st.heading_reflex is not None else None
     open_loop, summary = measure_params(gait, base, final_seconds, final_starts, HELD_OUT_SEED, st.ramp_s, progress,
-                                        servo_kp=st.servo_kp)
+                                        servo_kp=st.servo_kp, reflex=reflex)
     meta: dict[str, Any] = {
         "seed": st.seed,
+        **({"heading_reflex": st.heading_reflex} if st.heading_reflex is not None else {}),
         "search": {**asdict(st), "chosen": name, "generations_done": history[-1]["gen"] + 1 if history else gen0,
                    "final_cost": round(cost, 4),
                    "final_check": {"seconds": final_seconds, "starts": final_starts, "seed": HELD_OUT_SEED}},
@@ -389,11 +412,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.add_argument(f"--w-{f.name.replace('_', '-')}", type=float, default=f.default,
                         help=f"cost weight {f.name} (default {f.default})")
     ap.add_argument("--servo-kp", type=float, default=None,
-                    help="experiment only: another servo gain in the simulator (1/s; default: the simulator's, "
-                         "which the HIL uses too); recorded in the teacher's open_loop metadata")
+                    help="servo (drive position loop) gain in the simulator, 1/s (default: the simulator's 25, the "
+                         "server's); recorded in the teacher's open_loop metadata, and the HIL's drives use it")
+    ap.add_argument("--target-speed-limit", type=float, default=TARGET_SPEED_LIMIT,
+                    help=f"bound on the teacher's target speed, rad/s (default {TARGET_SPEED_LIMIT:.4f}, 5x the motor "
+                         "limit: the servo clamps the joint; the motor limit 6.1395 asks for followable targets)")
+    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX",
+                    help="walk every rollout with the controller's heading reflex (teachers.heading), e.g. 0.5,0.5,0.1; "
+                         "the teacher file records it, and the HIL configures the firmware with it")
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     errs = []
+    reflex = None
+    if a.heading_reflex:
+        try:
+            reflex = HeadingParams.parse(a.heading_reflex).to_json()
+        except HeadingError as e:
+            errs.append(f"--heading-reflex: {e}")
+    if not (a.target_speed_limit > 0 and math.isfinite(a.target_speed_limit)):
+        errs.append("--target-speed-limit must be > 0")
     if not 1 <= a.harmonics <= 6:
         errs.append("--harmonics must be 1..6")
     for name in ("seconds", "sigma", "final_seconds"):
@@ -412,7 +449,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(str(e), file=sys.stderr)
             return 1
     wts = Weights(**{f.name: getattr(a, "w_" + f.name) for f in fields(Weights)})
-    st = Settings(a.joints, a.harmonics, a.seconds, a.starts, a.popsize, a.generations, a.sigma, a.seed, a.ramp, a.init, wts, a.servo_kp)
+    st = Settings(a.joints, a.harmonics, a.seconds, a.starts, a.popsize, a.generations, a.sigma, a.seed, a.ramp, a.init, wts,
+                  a.servo_kp, a.target_speed_limit, reflex)
     try:
         engine = Engine(a.workers, a.scheduler)
     except (OSError, TimeoutError) as e:

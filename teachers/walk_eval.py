@@ -14,9 +14,11 @@ seeded generator (condition 0 is the nominal start):
   +-0.03 rad before the gait blends in from that pose;
 - a push on the torso (5-8 N for 0.1 s, any horizontal direction, between 1 and 3 s).
 
-The gait blends in from the start pose over `ramp_s` (smoothstep), then plays as it is. All
-figures are in the frame of the robot's start pose (forward distance, lateral to the left, heading
-change counter-clockwise), like sim.rollout.
+The gait blends in from the start pose over `ramp_s` (smoothstep), then plays as it is; with a
+heading reflex (teachers.heading: the controller's one piece of feedback, the IMU yaw rate onto
+the hip yaw-pitch joints) the walk is stepped tick by tick as the firmware does it. All figures are
+in the frame of the robot's start pose (forward distance, lateral to the left, heading change
+counter-clockwise), like sim.rollout.
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
+from teachers.heading import HeadingParams, HeadingReflex, quantize_gyro
 
 LEG_JOINTS = tuple(f"{s}lj{k}" for s in "rl" for k in range(1, 7))
 GOAL_DISTANCE_M = 25.0
@@ -124,10 +128,14 @@ def start_walk(world, targets_fn: TargetFn, seconds: float, cond: StartCondition
 
 
 def play(world, targets_fn: TargetFn, seconds: float, cond: StartCondition = StartCondition(),  # noqa: ANN001
-         ramp_s: float = 0.5) -> WalkResult:
-    """Reset `world` (a sim.world.World) for `cond`, blend the gait in and play it for `seconds`."""
+         ramp_s: float = 0.5, reflex: HeadingParams | None = None) -> WalkResult:
+    """Reset `world` (a sim.world.World) for `cond`, blend the gait in and play it for `seconds`;
+    with `reflex`, the heading reflex runs from the first step (as the firmware's does from the
+    walk's first tick: the gyro as the bus carries it, after the previous step)."""
     from sim.rollout import outcome
     names, dt, n, q, _ = start_walk(world, targets_fn, seconds, cond, ramp_s)
+    hdg = HeadingReflex(reflex, dt) if reflex is not None else None
+    ir, il = names.index("rlj1"), names.index("llj1")
     push_step = int(round(cond.push_at_s / dt)) if cond.push_s > 0 else -1
     t_goal = lat_goal = None
     max_lat = 0.0
@@ -138,7 +146,18 @@ def play(world, targets_fn: TargetFn, seconds: float, cond: StartCondition = Sta
         k = min(CHUNK_STEPS, n - done)
         if done < push_step < done + k:
             k = push_step - done      # stop exactly at the push step
-        got = world.step(k, targets=q[done:done + k], stop_on_fall=True)
+        if hdg is None:
+            got = world.step(k, targets=q[done:done + k], stop_on_fall=True)
+        else:
+            rows = q[done:done + k].copy()
+            got = 0
+            for i in range(k):
+                dr, dl = hdg.offsets(hdg.tick(quantize_gyro(float(world.sensors().gyro[2]))))
+                rows[i, ir] += dr
+                rows[i, il] += dl
+                got += world.step(1, targets=rows[i:i + 1], stop_on_fall=True)
+                if world.fallen:
+                    break
         done += got
         r = outcome(world)
         max_lat = max(max_lat, abs(r.lateral))
@@ -196,7 +215,8 @@ class Summary:
 
 
 def evaluate(targets_fn_factory: Callable[[Sequence[str]], TargetFn], seconds: float, starts: int, seed: int,
-             ramp_s: float = 0.5, progress: bool = True, servo_kp: float | None = None) -> Summary:
+             ramp_s: float = 0.5, progress: bool = True, servo_kp: float | None = None,
+             reflex: HeadingParams | None = None) -> Summary:
     from tqdm import tqdm
 
     from sim.options import WorldOptions
@@ -205,21 +225,23 @@ def evaluate(targets_fn_factory: Callable[[Sequence[str]], TargetFn], seconds: f
     fn = targets_fn_factory(w.joint_names)
     runs = []
     for c in tqdm(start_conditions(starts, seed), desc="open-loop walks", unit="walk", disable=not progress):
-        runs.append(play(w, fn, seconds, c, ramp_s))
+        runs.append(play(w, fn, seconds, c, ramp_s, reflex))
     return Summary(runs)
 
 
 def measure_params(gait, meta: dict[str, object], seconds: float = 30.0, starts: int = 5,  # noqa: ANN001 - Gait
                    seed: int = HELD_OUT_SEED, ramp_s: float = DEFAULT_RAMP_S, progress: bool = True,
-                   servo_kp: float | None = None) -> tuple[dict[str, object], Summary]:
+                   servo_kp: float | None = None, reflex: HeadingParams | None = None) -> tuple[dict[str, object], Summary]:
     """The open-loop figures of the teacher file that `gait` + `meta` make: its rows are played
     (not the analytic gait), so the figures are those of the committed CSV."""
     from teachers.gait import teacher_from_params
     from teachers.teacher_file import format_teacher, parse_teacher
     # through the file's text: the rows played are the 9-decimal values the CSV holds, bit for bit
     tch = parse_teacher(format_teacher(teacher_from_params(gait, meta)))
-    s = evaluate(lambda names: teacher_targets(tch, names), seconds, starts, seed, ramp_s, progress, servo_kp)
-    extra = {} if servo_kp is None else {"servo_kp": servo_kp}
+    s = evaluate(lambda names: teacher_targets(tch, names), seconds, starts, seed, ramp_s, progress, servo_kp, reflex)
+    extra: dict[str, object] = {} if servo_kp is None else {"servo_kp": servo_kp}
+    if reflex is not None:
+        extra["heading_reflex"] = reflex.to_json()
     return {**s.as_meta(), "ramp_s": ramp_s, "conditions_seed": seed, **extra}, s
 
 
@@ -235,6 +257,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help=f"blend-in time, s (default: the file's open_loop.ramp_s, else {DEFAULT_RAMP_S})")
     ap.add_argument("--servo-kp", type=float, default=None,
                     help="servo gain of the simulator, 1/s (default: the file's open_loop.servo_kp, else the simulator's)")
+    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX",
+                    help="walk with this heading reflex (default: the file's heading_reflex metadata, if any)")
+    ap.add_argument("--no-reflex", action="store_true", help="walk open loop even if the file has a heading reflex")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON too")
     ap.add_argument("--update", action="store_true",
                     help="(gait parameter JSON only) measure the teacher file it makes and store the figures "
@@ -249,13 +274,20 @@ def main(argv: Sequence[str] | None = None) -> int:
             from teachers.gait import load_params
             gait, meta = load_params(a.file)
             recorded = dict(meta.get("open_loop") or {})  # type: ignore[call-overload]
+            stored_reflex = meta.get("heading_reflex")
             factory = lambda names: gait_targets(gait, names)  # noqa: E731
         else:
             from teachers.teacher_file import read_teacher
             tch = read_teacher(a.file)
             recorded = json.loads(tch.metadata.get("open_loop", "{}"))
+            stored_reflex = json.loads(tch.metadata["heading_reflex"]) if "heading_reflex" in tch.metadata else None
             factory = lambda names: teacher_targets(tch, names)  # noqa: E731
-    except (ValueError, json.JSONDecodeError) as e:   # GaitError, TeacherFileError: one line
+        reflex = None
+        if a.heading_reflex:
+            reflex = HeadingParams.parse(a.heading_reflex)
+        elif stored_reflex is not None and not a.no_reflex:
+            reflex = HeadingParams.from_json(stored_reflex, f"{a.file}: heading_reflex")
+    except (ValueError, json.JSONDecodeError) as e:   # GaitError, TeacherFileError, HeadingError: one line
         print(str(e), file=sys.stderr)
         return 1
     # by default the file is played as its figures were measured (blend-in time, servo gain)
@@ -266,14 +298,17 @@ def main(argv: Sequence[str] | None = None) -> int:
             print("walk_eval: --update needs a gait parameter JSON file", file=sys.stderr)
             return 2
         from teachers.gait import save_params
-        ol, s = measure_params(gait, meta, a.seconds, a.starts, a.seed, float(ramp), not a.no_progress, kp)
+        ol, s = measure_params(gait, meta, a.seconds, a.starts, a.seed, float(ramp), not a.no_progress, kp, reflex)
         meta = {**meta, "open_loop": ol, "falls": f"{s.falls}/{len(s.runs)}"}
         for c, r in zip(start_conditions(a.starts, a.seed), s.runs):
             print(f"{c.describe()}\n  -> {r.line()}")
         save_params(a.file, gait, meta)
         print(f"walk_eval: {a.file}: updated open_loop: " + json.dumps(ol, sort_keys=True))
         return 0
-    s = evaluate(factory, a.seconds, a.starts, a.seed, float(ramp), progress=not a.no_progress, servo_kp=kp)
+    s = evaluate(factory, a.seconds, a.starts, a.seed, float(ramp), progress=not a.no_progress, servo_kp=kp,
+                 reflex=reflex)
+    if reflex is not None:
+        print(f"walk_eval: heading reflex {reflex.option()} (gain, gain_i, u_max)")
     for c, r in zip(start_conditions(a.starts, a.seed), s.runs):
         print(f"{c.describe()}\n  -> {r.line()}")
     print(f"walk_eval: {a.file}: falls {s.falls}/{len(s.runs)}; " + json.dumps(s.as_meta(), sort_keys=True))

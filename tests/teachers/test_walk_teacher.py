@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teachers.gait import MIRROR, SPEED_LIMIT, Gait, GaitError, GaitSpec, load_params
+from teachers.gait import MIRROR, SPEED_LIMIT, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec, load_params
 from teachers.nao_joints import JOINTS
 from teachers.search import repair, start_gait
 from teachers.teacher_file import read_teacher
@@ -23,6 +23,19 @@ COMMITTED = sorted((ROOT / "teachers").glob("walk*.json"))
 
 def run(mod: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess[str]:
     return subprocess.run([PY, "-m", mod, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
+
+
+def world_for(tch):  # noqa: ANN001, ANN201 - Teacher -> sim.world.World
+    """The simulator as the teacher's figures were measured: its servo gain (open_loop.servo_kp)."""
+    from sim.options import WorldOptions
+    from sim.world import World
+    kp = json.loads(tch.metadata["open_loop"]).get("servo_kp")
+    return World(WorldOptions() if kp is None else WorldOptions(servo_kp=float(kp)))
+
+
+def reflex_of(tch):  # noqa: ANN001, ANN201 - Teacher -> HeadingParams | None
+    from teachers.heading import HeadingParams
+    return HeadingParams.from_json(json.loads(tch.metadata["heading_reflex"])) if "heading_reflex" in tch.metadata else None
 
 
 def test_there_is_a_committed_teacher() -> None:
@@ -40,16 +53,16 @@ def test_committed_teacher_is_current(params: Path, tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("params", COMMITTED, ids=lambda p: p.stem)
 def test_committed_teacher_walks_open_loop(params: Path) -> None:
-    """Play the CSV (not the parameters) for 5 s from the nominal start: no fall, and the forward
-    speed at least 60 % of the slowest of the 30 s walks its metadata reports (5 s include the
-    0.5 s blend-in from standing, and open-loop walks scatter)."""
-    from sim.world import World
+    """Play the CSV (not the parameters) for 5 s from the nominal start, open loop (no heading
+    reflex even if the teacher has one): no fall, and the forward speed at least 60 % of the
+    slowest of the 30 s walks its metadata reports (5 s include the 0.5 s blend-in from standing,
+    and open-loop walks scatter)."""
     from teachers.walk_eval import StartCondition, play, teacher_targets
     tch = read_teacher(params.with_suffix(".csv"))
     meta = json.loads(tch.metadata["open_loop"])
     v_min = meta["speed_m_s"][0]
     assert meta["falls"] == 0 and v_min > 0.3
-    w = World()
+    w = world_for(tch)
     r = play(w, teacher_targets(tch, w.joint_names), 5.0, StartCondition(), meta.get("ramp_s", 0.5))
     assert not r.fell, r.line()
     assert r.distance / 5.0 > 0.6 * v_min, r.line()
@@ -60,14 +73,15 @@ def test_committed_teacher_walks_open_loop(params: Path) -> None:
 @pytest.mark.parametrize("params", COMMITTED, ids=lambda p: p.stem)
 def test_metadata_figures_come_from_playing_the_file(params: Path) -> None:
     """One of the metadata's five 30 s walks, replayed from the CSV (the simulator is
-    deterministic): its speed, drift and heading lie inside the ranges the file reports."""
-    from sim.world import World
+    deterministic): its speed, drift and heading lie inside the ranges the file reports (with the
+    servo gain and the heading reflex the file says it was measured with)."""
     from teachers.walk_eval import play, start_conditions, teacher_targets
     tch = read_teacher(params.with_suffix(".csv"))
     meta = json.loads(tch.metadata["open_loop"])
+    assert meta.get("heading_reflex") == (json.loads(tch.metadata["heading_reflex"]) if "heading_reflex" in tch.metadata else None)
     cond = start_conditions(meta["starts"], meta["conditions_seed"])[1]
-    w = World()
-    r = play(w, teacher_targets(tch, w.joint_names), meta["seconds"], cond, meta["ramp_s"])
+    w = world_for(tch)
+    r = play(w, teacher_targets(tch, w.joint_names), meta["seconds"], cond, meta["ramp_s"], reflex_of(tch))
     assert meta["speed_m_s"][0] <= round(r.speed, 3) <= meta["speed_m_s"][1], r.line()
     assert meta["lateral_m"][0] <= round(r.lateral, 2) <= meta["lateral_m"][1], r.line()
     assert meta["heading_deg"][0] <= round(r.heading_change_deg, 1) <= meta["heading_deg"][1], r.line()
@@ -80,18 +94,37 @@ def _dense(g: Gait, n: int = 4000) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
 
 @pytest.mark.parametrize("joint_set,harmonics", [("pitch6", 2), ("pitch6", 3), ("leg12", 2)])
-def test_repaired_random_gaits_respect_limits_and_speed(joint_set: str, harmonics: int) -> None:
+@pytest.mark.parametrize("bound", [TARGET_SPEED_LIMIT, SPEED_LIMIT], ids=["target-bound", "motor-limit"])
+def test_repaired_random_gaits_respect_limits_and_speed(joint_set: str, harmonics: int, bound: float) -> None:
     spec = GaitSpec(joint_set, harmonics)
     base = start_gait(spec).to_vector()
     rng = np.random.default_rng(7)
     for _ in range(30):
-        x = base + rng.normal(0.0, 0.4, spec.size) * np.r_[0.1, np.ones(spec.size - 2), 1.0]
-        g, _ = repair(Gait.from_vector(spec, x))
-        assert g.check() == []
+        x = base + rng.normal(0.0, 1.2, spec.size) * np.r_[0.1, np.ones(spec.size - 2), 1.0]
+        g, _ = repair(Gait.from_vector(spec, x), bound)
+        assert g.check(bound) == []
         t, q = _dense(g)
         for name, v in q.items():   # independent of check(): finite differences on a fine grid
             assert JOINTS[name].lower_rad <= v.min() and v.max() <= JOINTS[name].upper_rad, name
-            assert np.abs(np.diff(v) / np.diff(t)).max() <= SPEED_LIMIT, name
+            assert np.abs(np.diff(v) / np.diff(t)).max() <= bound, name
+
+
+@pytest.mark.parametrize("params", COMMITTED, ids=lambda p: p.stem)
+def test_committed_teacher_joints_move_within_the_motor_limit(params: Path) -> None:
+    """A teacher is servo targets: they may ask for more than the motor's 6.1395 rad/s (the fast
+    gaits do), the joints of the simulated robot playing it do not exceed it (0.1 % for ODE's
+    velocity motor under contact impulses)."""
+    from teachers.walk_eval import StartCondition, start_walk, teacher_targets
+    tch = read_teacher(params.with_suffix(".csv"))
+    w = world_for(tch)
+    _, _, n, q, _ = start_walk(w, teacher_targets(tch, w.joint_names), 4.0, StartCondition(), 0.5)
+    legs = [w.joint_names.index(j) for j in tch.joints]
+    peak = 0.0
+    for k in range(n):
+        w.step(1, targets=q[k:k + 1])
+        peak = max(peak, float(np.abs(w.sensors().dq[legs]).max()))
+    assert not w.fallen
+    assert 0.5 * SPEED_LIMIT < peak <= 1.001 * SPEED_LIMIT
 
 
 def test_right_leg_is_the_mirrored_left_leg_half_a_period_later() -> None:
@@ -109,7 +142,7 @@ def test_right_leg_is_the_mirrored_left_leg_half_a_period_later() -> None:
 
 def test_infeasible_gait_is_refused() -> None:
     g = start_gait(GaitSpec())
-    fast = Gait(g.spec, 0.2, {**g.coef, "lj3": (0.3, 0.5, 0.0, 0.0, 0.0)}, g.arm_pitch)
+    fast = Gait(g.spec, 0.2, {**g.coef, "lj3": (0.3, 1.2, 0.0, 0.0, 0.0)}, g.arm_pitch)   # 38 rad/s
     assert any("rad/s" in b for b in fast.check())
     with pytest.raises(GaitError, match="not feasible"):
         fast.to_teacher()
