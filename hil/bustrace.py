@@ -16,7 +16,7 @@ simulated clock (the stamp of SYNC k rounded down to the tick grid).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
@@ -45,6 +45,8 @@ class BusTrace:
     k: np.ndarray
     err: np.ndarray                   # fraction of amplitude
     commands: list[tuple[int, int, int]]   # (tick the command was sent before, command, arg)
+    gyro_z: np.ndarray = field(default_factory=lambda: np.zeros(0))   # (n,) rad/s, the IMU_GYRO z
+    #                                  the controller had fresh for the tick (it echoes the previous SYNC; nan: none)
 
     def col(self, joint: str) -> int:
         return self.joint_names.index(joint)
@@ -66,15 +68,18 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
     id_status = proto.by_name["CTRL_STATUS"].frame_id
     id_teach = proto.by_name["CTRL_TEACH"].frame_id
     id_cmd = proto.by_name["CTRL_CMD"].frame_id
+    id_gyro = proto.by_name["IMU_GYRO"].frame_id
     cmd_ids = {i.frame_id for i in proto.by_name.values() if i.kind == "servo_cmd"}
-    wanted = cmd_ids | {id_sync, id_status, id_teach, id_cmd}
+    wanted = cmd_ids | {id_sync, id_status, id_teach, id_cmd, id_gyro}
 
     ts: list[float] = []
     tgt: list[np.ndarray] = []
     tch: list[np.ndarray] = []
     stat: list[tuple[float, ...]] = []
     commands: list[tuple[int, int, int]] = []
+    gyro: list[float] = []
     pending_teach = np.full(N_SERVOS, np.nan)
+    pending_gyro = (None, math.nan)   # (counter it echoes, z) of the last IMU_GYRO before a SYNC
     counter = None
     for m in msgs:
         fid = m.arbitration_id
@@ -89,6 +94,8 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
             c = int(v["counter"])
             if c == counter:
                 continue   # a retry of the same tick
+            # the controller's rule: the gyro is fresh when it echoes the previous SYNC (0 before the first)
+            gyro.append(pending_gyro[1] if pending_gyro[0] == (counter if counter is not None else 0) else math.nan)
             counter = c
             ts.append(math.floor(float(m.timestamp) / tick_s + 1e-6) * tick_s)
             tgt.append(np.full(N_SERVOS, np.nan))
@@ -102,6 +109,8 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
                     pending_teach[proto.joint_names.index(j)] = float(v[f"teach_{j}"])
         elif fid == id_cmd:
             commands.append((len(ts) + 1, int(v["command"]), int(v["arg"])))
+        elif fid == id_gyro:
+            pending_gyro = (int(v["counter"]), float(v["z"]))
         elif not ts or int(v.get("counter", -1)) != counter:
             continue   # before the first SYNC, or late
         elif fid in cmd_ids:
@@ -114,4 +123,4 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
     s = np.array(stat, dtype=float)
     return BusTrace(tick_s, proto.joint_names, np.array(ts), np.array(tgt), np.array(tch),
                     s[:, 0].astype(int), s[:, 1].astype(int), s[:, 2].astype(int), s[:, 3], s[:, 4], s[:, 5],
-                    commands)
+                    commands, np.array(gyro))

@@ -95,6 +95,8 @@ class DemoOptions:
     hold_posture: bool = True          # teach the teacher's non-zero posture joints as constant columns
     soft_start: bool = True            # walks start from standing through the teacher's blend-in (softstart.py)
     servo_kp: Optional[float] = None   # simulator servo gain (default: the teacher's open_loop.servo_kp, else 25)
+    reflex: bool = True                # walks run the firmware's heading reflex when the teacher names one
+    heading_reflex: Any = None         # teachers.heading.HeadingParams the walks use (from the teacher), or None
     compare_open_loop: bool = True     # acceptance: also play the teacher open loop from each start
     gif: bool = False
     progress: bool = True
@@ -185,6 +187,23 @@ def teacher_servo_kp(tch: Any) -> Optional[float]:
     return float(v) if v is not None else None
 
 
+def teacher_reflex(tch: Any) -> Any:
+    """The heading reflex the teacher was tuned and measured with (its heading_reflex metadata:
+    teachers.heading.HeadingParams), or None for a teacher that walks open loop."""
+    from teachers.heading import HeadingParams
+    if "heading_reflex" not in tch.metadata:
+        return None
+    try:
+        return HeadingParams.from_json(json.loads(tch.metadata["heading_reflex"]), f"{tch.path}: heading_reflex")
+    except ValueError as e:
+        raise DemoError(str(e), 2) from None
+
+
+def reflex_fw_args(o: DemoOptions) -> tuple[str, ...]:
+    """cpgwalk-fw's options for the walks' heading reflex (firmware/core/hdg.h)."""
+    return ("--heading-reflex", o.heading_reflex.option()) if o.heading_reflex is not None else ()
+
+
 def world_options(o: DemoOptions) -> Any:
     from sim.options import WorldOptions
     return WorldOptions() if o.servo_kp is None else WorldOptions(servo_kp=o.servo_kp)
@@ -204,7 +223,7 @@ def open_loop(o: DemoOptions, tch: Any, cond: Any, phase0: float) -> Any:
     from teachers.walk_eval import play, teacher_targets
     w = World(world_options(o))
     return play(w, teacher_targets(tch, w.joint_names), o.walk_s, dc.replace(cond, phase0=phase0),
-                ramp_s=teacher_ramp_s(tch))
+                ramp_s=teacher_ramp_s(tch), reflex=o.heading_reflex)
 
 
 # ---------------------------------------------------------------------------------------- learn
@@ -358,7 +377,7 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
 
     cfg = _run_cfg(o, scenario="free", seconds=o.walk_s, out=out, nv_dir=nv_dir, load_slot=0, heading_deg=heading,
                    start_posture=start, before_tick=before, stop_when=stop, pictures=pictures, gif=o.gif and pictures,
-                   extra=soft, fw_load=soft is None)
+                   extra=soft, fw_load=soft is None, fw_args=reflex_fw_args(o))
     w0 = time.perf_counter()
     res = run_hil(cfg)
     wall = time.perf_counter() - w0
@@ -527,16 +546,22 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     src = _teacher(o.teacher)
     o.out.mkdir(parents=True, exist_ok=True)
     tch, taught, held = cpg_teacher(src, o.out) if o.hold_posture else (src, Path(o.teacher), [])
-    o = dataclasses.replace(o, teacher=taught, servo_kp=o.servo_kp if o.servo_kp is not None else teacher_servo_kp(src))
+    o = dataclasses.replace(o, teacher=taught, servo_kp=o.servo_kp if o.servo_kp is not None else teacher_servo_kp(src),
+                            heading_reflex=teacher_reflex(src) if o.reflex else None)
     joints = tuple(tch.joints)
     report: dict[str, Any] = {"teacher": str(src.path), "taught": str(taught), "period_s": tch.period,
-                              "joints": list(joints), "held_by_cpg": held, "learn_on": o.learn_on}
+                              "joints": list(joints), "held_by_cpg": held, "learn_on": o.learn_on,
+                              "servo_kp": o.servo_kp,
+                              "heading_reflex": o.heading_reflex.to_json() if o.heading_reflex is not None else None}
     _say(f"demo: teacher {src.path} ({tch.period:.4f} s period, {1 / tch.period:.2f} Hz), CPG joints "
          f"{' '.join(j for j in joints if j not in held)}"
          + (f"; posture held through the CPG (constant columns, {taught}): "
             + ", ".join(f"{j} {tch.column(j)[0]:+.3f} rad" for j in held) if held else ""))
     if o.servo_kp is not None:
         _say(f"demo: simulator servo gain {o.servo_kp:g} 1/s (the teacher's; the server-faithful default is 25)")
+    if o.heading_reflex is not None:
+        _say(f"demo: walks with the firmware's heading reflex (gyro yaw -> hip yaw-pitch toe-out; gain, gain_i, u_max "
+             f"{o.heading_reflex.option()}, the teacher's): the one sensory feedback, on posture joints, not the CPG")
     learned: Optional[Learned] = None
     if do_learn:
         _say(f"demo: 1/3 learning over the HIL, robot {'held on the test stand' if o.learn_on == 'stand' else 'on the ground'}")
@@ -633,7 +658,8 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                 r = open_loop(o, tch, c, w.phase0)
                 ol = (f"25 m in {r.t_goal:.2f} s ({GOAL_M / r.t_goal:.3f} m/s), lateral drift {r.lateral_at_goal:+.2f} m"
                       if r.t_goal else f"{r.distance:.2f} m in {r.duration:.2f} s")
-                _say(f"  start {c.index}: the teacher itself, open loop (no bus, no CPG): {ol}, "
+                how = "open loop" if o.heading_reflex is None else "with the reflex's double model (teachers.heading)"
+                _say(f"  start {c.index}: the teacher itself, {how} (no bus, no CPG): {ol}, "
                      f"falls {int(r.fell)}")
                 w.summary["open_loop"] = {"t_goal": r.t_goal, "lateral_at_goal": r.lateral_at_goal, "fell": r.fell,
                                           "distance": r.distance, "duration": r.duration}
@@ -690,6 +716,8 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
                          "those of the teacher files' open-loop figures)")
     ap.add_argument("--servo-kp", type=float, default=None,
                     help="simulator servo gain, 1/s (default: the teacher's open_loop.servo_kp, else the server-faithful 25)")
+    ap.add_argument("--no-reflex", action="store_true",
+                    help="walk without the firmware's heading reflex even if the teacher names one (open loop)")
     ap.add_argument("--no-open-loop", action="store_true",
                     help="acceptance: do not also play the teacher open loop from each start for comparison")
     ap.add_argument("--no-hold-posture", action="store_true",
@@ -721,7 +749,8 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
     o = DemoOptions(teacher=teacher, out=args.out, starts=args.starts, seed=args.seed, walk_m=args.walk_m,
                     walk_s=args.walk_s, settle_s=args.settle, bus=args.bus, port=args.port, gif=args.gif,
                     progress=not args.no_progress, hold_posture=not args.no_hold_posture,
-                    soft_start=not args.hard_start, servo_kp=args.servo_kp, compare_open_loop=not args.no_open_loop)
+                    soft_start=not args.hard_start, servo_kp=args.servo_kp, compare_open_loop=not args.no_open_loop,
+                    reflex=not args.no_reflex)
     if acceptance:
         o.nv_dir = args.nv_dir
     else:

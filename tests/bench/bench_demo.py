@@ -8,6 +8,9 @@
   demo_distance_m, demo_time_s, demo_speed_m_s, demo_lateral_drift_m, demo_heading_change_deg,
   demo_falls                the walk: until 25 m, a fall or 60 s simulated
   demo_walk_wall_s          wall time of the walk
+  demo_acceptance_passed    of the 5 acceptance walks (teachers.walk_eval's held-out start conditions):
+                            25 m, no fall, |lateral drift| <= 1.5 m, >= 0.8 m/s
+  demo_acceptance_speed_min_m_s, demo_acceptance_speed_best_m_s, demo_acceptance_lateral_max_m
 
 Runs the demo once (default teacher, robot on the test stand while learning) in a temporary folder.
 """
@@ -32,8 +35,9 @@ def main() -> int:
         print(f"bench_demo: {FW_BIN} not built", file=sys.stderr)
         return 1
     with tempfile.TemporaryDirectory(prefix="bench_demo_") as tmp:
+        from teachers.walk_eval import HELD_OUT_SEED
         o = DemoOptions(teacher=default_teacher(), out=Path(tmp), bus="udp", port=58000 + os.getpid() % 1000,
-                        progress=False)
+                        progress=False, starts=5, seed=HELD_OUT_SEED, compare_open_loop=False)
         buf = io.StringIO()
         try:
             with contextlib.redirect_stdout(buf):
@@ -55,6 +59,11 @@ def main() -> int:
     report("demo_heading_change_deg", float(W["heading_change_deg"]), "deg")
     report("demo_falls", int(W["fell"]), "falls")
     report("demo_walk_wall_s", float(W["wall_s"]), "s")
+    A = rep["acceptance"]["starts"]
+    report("demo_acceptance_passed", sum(bool(a["pass"]) for a in A), "walks")
+    report("demo_acceptance_speed_min_m_s", min(float(a["speed_m_s"]) for a in A), "m/s")
+    report("demo_acceptance_speed_best_m_s", float(rep["acceptance"]["best_speed"]), "m/s")
+    report("demo_acceptance_lateral_max_m", max(abs(float(a["lateral_m"])) for a in A), "m")
     return 0
 
 

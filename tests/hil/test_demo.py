@@ -124,6 +124,26 @@ def test_handover_without_a_jerk_and_the_shadow_is_the_firmware(demo: tuple) -> 
     assert report["learn"]["shadow_mismatched_ticks"] == 0 and report["learn"]["shadow_compared_ticks"] == bt.n
 
 
+def test_the_walk_steers_with_the_heading_reflex_the_model_predicts(demo: tuple) -> None:
+    """The teacher names a heading reflex, so the walk's controller runs it (cpgwalk-fw
+    --heading-reflex): the hip yaw-pitch targets on the walk's bus are what the double model
+    (teachers.heading) makes of the IMU_GYRO frames on the same bus, tick by tick, to the wire's
+    resolution (1e-4 rad), and the reflex does act (the robot's yaw moves a foot)."""
+    from hil.bustrace import read_bus_log
+    from teachers.heading import HeadingParams, HeadingReflex
+    out, report, _, _ = demo
+    assert report["heading_reflex"] is not None, "the committed teacher walks with a heading reflex"
+    bt = read_bus_log(out / "walk" / "bus.log")
+    h = HeadingReflex(HeadingParams.from_json(report["heading_reflex"]), bt.tick_s)
+    assert bt.commands[0][:2] == (1, 1)          # learn at tick 1: the reflex starts from 0 there
+    fresh = ~np.isnan(bt.gyro_z)
+    assert fresh[1:].all(), "every tick after the first has a fresh gyro sample"
+    want = np.array([h.offsets(h.tick(float(g) if f else 0.0, bool(f))) for g, f in zip(bt.gyro_z, fresh)])
+    got = bt.targets[:, [bt.col("rlj1"), bt.col("llj1")]]
+    assert np.abs(got - want).max() <= 1.5e-4
+    assert np.abs(got).max() > 5e-3
+
+
 def test_the_robot_hangs_clear_of_the_ground_while_it_learns(demo: tuple) -> None:
     out, _, _, _ = demo
     rec = load_recording(out / "learn" / "run.npz")
