@@ -558,7 +558,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
          + (f"; posture held through the CPG (constant columns, {taught}): "
             + ", ".join(f"{j} {tch.column(j)[0]:+.3f} rad" for j in held) if held else ""))
     if o.servo_kp is not None:
-        _say(f"demo: simulator servo gain {o.servo_kp:g} 1/s (the teacher's; the server-faithful default is 25)")
+        _say(f"demo: simulator servo gain {o.servo_kp:g} 1/s (the teacher's; the simulator's default is 25)")
     if o.heading_reflex is not None:
         _say(f"demo: walks with the firmware's heading reflex (gyro yaw -> hip yaw-pitch toe-out; gain, gain_i, u_max "
              f"{o.heading_reflex.option()}, the teacher's): the one sensory feedback, on posture joints, not the CPG")
