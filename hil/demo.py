@@ -34,7 +34,8 @@ a shadow of the controller that reproduces every bus target bit for bit, against
 signal from the bus, and the error/frequency/K over time), fig3_joints.png (teacher against the
 CPG's servo targets per joint during the walk, from the bus log), handover.png (per joint, targets
 on the bus around the handover), fig5_strip.png (snapshots of the walk), path.png (torso from
-above), acceptance_paths.png (with --starts). The last line of output is the summary line:
+above), reflex.png (the heading reflex: its estimate against the true heading, the hip yaw-pitch
+targets, the lateral offset; when the teacher walks with one), acceptance_paths.png (with --starts). The last line of output is the summary line:
 `walked <D> m in <T> s (<V> m/s), lateral drift <L> m, falls <N>`.
 
 Exit status: 0 done (`acceptance`: and every start passed; `demo` reports the verdicts but does not
@@ -615,6 +616,9 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         render.path_plot(rec, o.out / "path.png",
                          title=f"walk on the CPG (teacher off from {main_walk.t_cpg:.2f} s)\n{main_walk.line()}")
         rms = walk_fig3(main_walk.out / "bus.log", tch, t_store, main_walk.t_cpg, joints, o.out / "fig3_joints.png")
+        if o.heading_reflex is not None:
+            from hil.reflex_plot import reflex_plot
+            reflex_plot(main_walk.out, o.heading_reflex, o.out / "reflex.png", main_walk.t_cpg)
         lim = actuator_limits(main_walk.out / "run.npz", [j for j in joints if j not in held], main_walk.t_cpg + 1.0)
         report["walk"] = {**_walk_json(main_walk), "rms_pct_vs_teacher": rms, "actuator_limits": lim}
         own = float(np.abs(np.diff(LoopedTeacher(tch).at(np.arange(0.0, 20 * tch.period, 0.02)), axis=0)).max())

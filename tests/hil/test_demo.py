@@ -62,7 +62,7 @@ def test_summary_line_and_a_walk_of_several_metres(demo: tuple) -> None:
     assert c * dx + s * dy == pytest.approx(dist, abs=0.01)
     assert -s * dx + c * dy == pytest.approx(lat, abs=0.01)
     assert np.hypot(dx, dy) >= WALK_M
-    for name in ("fig2_rhythm.png", "fig3_joints.png", "fig5_strip.png", "path.png", "handover.png"):
+    for name in ("fig2_rhythm.png", "fig3_joints.png", "fig5_strip.png", "path.png", "handover.png", "reflex.png"):
         p = out / name
         assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 10_000, name
 
