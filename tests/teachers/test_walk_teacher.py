@@ -112,19 +112,25 @@ def test_repaired_random_gaits_respect_limits_and_speed(joint_set: str, harmonic
 @pytest.mark.parametrize("params", COMMITTED, ids=lambda p: p.stem)
 def test_committed_teacher_joints_move_within_the_motor_limit(params: Path) -> None:
     """A teacher is servo targets: they may ask for more than the motor's 6.1395 rad/s (the fast
-    gaits do), the joints of the simulated robot playing it do not exceed it (0.1 % for ODE's
-    velocity motor under contact impulses)."""
+    gaits do); the joints of the simulated robot playing it do not move faster than that (0.1 %
+    for ODE's velocity motor) unless the motor is at its torque limit and the ground drives the
+    joint (an ankle at touch-down)."""
     from teachers.walk_eval import StartCondition, start_walk, teacher_targets
     tch = read_teacher(params.with_suffix(".csv"))
     w = world_for(tch)
     _, _, n, q, _ = start_walk(w, teacher_targets(tch, w.joint_names), 4.0, StartCondition(), 0.5)
     legs = [w.joint_names.index(j) for j in tch.joints]
+    fmax = np.array([w.hinge(j)["params"]["FMax"] for j in tch.joints])
     peak = 0.0
     for k in range(n):
         w.step(1, targets=q[k:k + 1])
-        peak = max(peak, float(np.abs(w.sensors().dq[legs]).max()))
+        s = w.sensors()
+        v = np.abs(s.dq[legs])
+        fast = v > 1.001 * SPEED_LIMIT
+        assert np.all(np.abs(s.effort[legs])[fast] >= 0.999 * fmax[fast]), (w.time, np.array(tch.joints)[fast])
+        peak = max(peak, float(v[~fast].max(initial=0.0)))
     assert not w.fallen
-    assert 0.5 * SPEED_LIMIT < peak <= 1.001 * SPEED_LIMIT
+    assert 0.5 * SPEED_LIMIT < peak
 
 
 def test_right_leg_is_the_mirrored_left_leg_half_a_period_later() -> None:
