@@ -719,7 +719,7 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
                     help=f"seed of the start conditions (default {seed}: teachers.walk_eval's held-out conditions, "
                          "those of the teacher files' open-loop figures)")
     ap.add_argument("--servo-kp", type=float, default=None,
-                    help="simulator servo gain, 1/s (default: the teacher's open_loop.servo_kp, else the server-faithful 25)")
+                    help="simulator servo gain, 1/s (default: the teacher's open_loop.servo_kp, else the simulator's 25)")
     ap.add_argument("--no-reflex", action="store_true",
                     help="walk without the firmware's heading reflex even if the teacher names one (open loop)")
     ap.add_argument("--no-open-loop", action="store_true",
