@@ -104,6 +104,13 @@ int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
     if (hdg_init(&c->hdg, &hc) != HDG_OK)
         return CTRL_E_CONFIG;
     c->hdg_on = (uint8_t)(hdg_active(&hc) ? 1u : 0u);
+    c->hdg_slot[0] = c->hdg_slot[1] = 0xFFu;
+    for (i = 0u; i < cfg->n_joints; i++) {
+        if (cfg->joint[i] == CTRL_JOINT_RLJ1)
+            c->hdg_slot[0] = (uint8_t)i;
+        if (cfg->joint[i] == CTRL_JOINT_LLJ1)
+            c->hdg_slot[1] = (uint8_t)i;
+    }
     for (i = 0u; i < PROTO_N_SERVOS; i++)
         c->target[i] = cfg->home[i];
     return CTRL_OK;
@@ -391,7 +398,7 @@ static void heading_reflex(ctrl_t *c, uint8_t prev)
 {
     static const uint8_t lj1[2] = {CTRL_JOINT_RLJ1, CTRL_JOINT_LLJ1};
     int32_t u, off[2], base;
-    unsigned s, i, j;
+    unsigned s, j;
     const int fresh = c->gyro_seen && c->gyro.counter == prev;
     if (c->gyro_seen && !fresh)
         c->n.rx_lost = sat_inc(c->n.rx_lost); /* an input we use that missed its tick */
@@ -406,10 +413,7 @@ static void heading_reflex(ctrl_t *c, uint8_t prev)
     hdg_offsets(u, &off[0], &off[1]);
     for (s = 0u; s < 2u; s++) {
         j = lj1[s];
-        base = fix_from_pos_bus(&c->fx, c->cfg.home[j]);
-        for (i = 0u; i < c->cfg.n_joints; i++)
-            if (c->cfg.joint[i] == j)
-                base = c->out_q27[i];
+        base = c->hdg_slot[s] != 0xFFu ? c->out_q27[c->hdg_slot[s]] : fix_from_pos_bus(&c->fx, c->cfg.home[j]);
         c->target[j] = clamp_joint(j, fix_to_pos_bus(&c->fx, fix_add(&c->fx, base, off[s])));
     }
 }

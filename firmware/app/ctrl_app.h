@@ -95,6 +95,7 @@ typedef struct {
     fix_ctx_t fx;                   /* the application's own conversions (overflow counted) */
     hdg_t hdg;                      /* the heading reflex (used when hdg_on) */
     uint8_t hdg_on;                 /* cfg.hdg can give a nonzero output */
+    uint8_t hdg_slot[2];            /* CPG joint index driving rlj1 / llj1, 0xFF: held at home */
     uint8_t gyro_seen;              /* an IMU_GYRO frame has been latched */
     uint8_t started;                /* a tick has run */
     uint8_t counter;                /* SYNC counter of the last tick, 0 before the first */
