@@ -191,12 +191,10 @@ def teacher_servo_kp(tch: Any) -> Optional[float]:
 def teacher_reflex(tch: Any) -> Any:
     """The heading reflex the teacher was tuned and measured with (its heading_reflex metadata:
     teachers.heading.HeadingParams), or None for a teacher that walks open loop."""
-    from teachers.heading import HeadingParams
-    if "heading_reflex" not in tch.metadata:
-        return None
+    from teachers.heading import HeadingError, from_metadata
     try:
-        return HeadingParams.from_json(json.loads(tch.metadata["heading_reflex"]), f"{tch.path}: heading_reflex")
-    except ValueError as e:
+        return from_metadata(tch.metadata, str(tch.path))
+    except HeadingError as e:
         raise DemoError(str(e), 2) from None
 
 

@@ -25,7 +25,9 @@ int16 in 1e-3 rad/s (firmware/proto/cpgwalk.dbc), so `quantize_gyro` gives what 
 """
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -84,6 +86,17 @@ class HeadingParams:
             return HeadingParams(float(d["gain"]), float(d["gain_i"]), float(d["u_max"]))
         except (KeyError, TypeError, ValueError) as e:
             raise HeadingError(f"{where}: needs numbers gain, gain_i, u_max ({type(e).__name__}: {e})") from None
+
+
+def from_metadata(metadata: Mapping[str, str], where: str = "teacher") -> HeadingParams | None:
+    """The reflex a teacher file names in its `heading_reflex` metadata line (JSON), or None."""
+    if "heading_reflex" not in metadata:
+        return None
+    try:
+        d = json.loads(metadata["heading_reflex"])
+    except json.JSONDecodeError as e:
+        raise HeadingError(f"{where}: heading_reflex: not JSON: {e.msg}") from None
+    return HeadingParams.from_json(d, f"{where}: heading_reflex")
 
 
 def quantize_gyro(w: float) -> float:

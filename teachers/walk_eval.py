@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from teachers.heading import HeadingParams, HeadingReflex, quantize_gyro
+from teachers.heading import HeadingParams, HeadingReflex, from_metadata, quantize_gyro
 
 LEG_JOINTS = tuple(f"{s}lj{k}" for s in "rl" for k in range(1, 7))
 GOAL_DISTANCE_M = 25.0
@@ -274,19 +274,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             from teachers.gait import load_params
             gait, meta = load_params(a.file)
             recorded = dict(meta.get("open_loop") or {})  # type: ignore[call-overload]
-            stored_reflex = meta.get("heading_reflex")
+            hr = meta.get("heading_reflex")
+            stored = HeadingParams.from_json(hr, f"{a.file}: heading_reflex") if hr is not None else None
             factory = lambda names: gait_targets(gait, names)  # noqa: E731
         else:
             from teachers.teacher_file import read_teacher
             tch = read_teacher(a.file)
             recorded = json.loads(tch.metadata.get("open_loop", "{}"))
-            stored_reflex = json.loads(tch.metadata["heading_reflex"]) if "heading_reflex" in tch.metadata else None
+            stored = from_metadata(tch.metadata, a.file)
             factory = lambda names: teacher_targets(tch, names)  # noqa: E731
-        reflex = None
-        if a.heading_reflex:
-            reflex = HeadingParams.parse(a.heading_reflex)
-        elif stored_reflex is not None and not a.no_reflex:
-            reflex = HeadingParams.from_json(stored_reflex, f"{a.file}: heading_reflex")
+        reflex = HeadingParams.parse(a.heading_reflex) if a.heading_reflex else (None if a.no_reflex else stored)
     except (ValueError, json.JSONDecodeError) as e:   # GaitError, TeacherFileError, HeadingError: one line
         print(str(e), file=sys.stderr)
         return 1

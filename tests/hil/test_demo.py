@@ -130,16 +130,16 @@ def test_the_walk_steers_with_the_heading_reflex_the_model_predicts(demo: tuple)
     (teachers.heading) makes of the IMU_GYRO frames on the same bus, tick by tick, to the wire's
     resolution (1e-4 rad), and the reflex does act (the robot's yaw moves a foot)."""
     from hil.bustrace import read_bus_log
+    from hil.reflex_plot import reflex_trace
     from teachers.heading import HeadingParams, HeadingReflex
     out, report, _, _ = demo
     assert report["heading_reflex"] is not None, "the committed teacher walks with a heading reflex"
     bt = read_bus_log(out / "walk" / "bus.log")
-    h = HeadingReflex(HeadingParams.from_json(report["heading_reflex"]), bt.tick_s)
     assert bt.commands[0][:2] == (1, 1)          # learn at tick 1: the reflex starts from 0 there
-    fresh = ~np.isnan(bt.gyro_z)
-    assert fresh[1:].all(), "every tick after the first has a fresh gyro sample"
-    want = np.array([h.offsets(h.tick(float(g) if f else 0.0, bool(f))) for g, f in zip(bt.gyro_z, fresh)])
-    got = bt.targets[:, [bt.col("rlj1"), bt.col("llj1")]]
+    assert np.isfinite(bt.gyro_z[1:]).all(), "every tick after the first has a fresh gyro sample"
+    tr = reflex_trace(out / "walk" / "bus.log", HeadingParams.from_json(report["heading_reflex"]))
+    want = np.array([HeadingReflex.offsets(u) for u in tr["u"]])
+    got = np.stack([tr["rlj1"], tr["llj1"]], axis=1)
     assert np.abs(got - want).max() <= 1.5e-4
     assert np.abs(got).max() > 5e-3
 

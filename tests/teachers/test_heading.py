@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teachers.heading import PSI_MAX_RAD, HeadingError, HeadingParams, HeadingReflex, quantize_gyro
+from teachers.heading import PSI_MAX_RAD, HeadingError, HeadingParams, HeadingReflex, from_metadata, quantize_gyro
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -72,8 +72,7 @@ def test_the_reflex_keeps_the_committed_walk_on_its_line() -> None:
     from teachers.walk_eval import HELD_OUT_SEED, play, start_conditions, teacher_targets
     tch = read_teacher(ROOT / "teachers" / "walk6.csv")
     ol = json.loads(tch.metadata["open_loop"])
-    reflex = HeadingParams.from_json(json.loads(tch.metadata["heading_reflex"])) if "heading_reflex" in tch.metadata \
-        else HeadingParams(0.5, 0.5, 0.1)
+    reflex = from_metadata(tch.metadata) or HeadingParams(0.5, 0.5, 0.1)
     kp = ol.get("servo_kp")
     w = World(WorldOptions() if kp is None else WorldOptions(servo_kp=float(kp)))
     fn = teacher_targets(tch, w.joint_names)

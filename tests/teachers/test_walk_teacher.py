@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from teachers.heading import from_metadata
 from teachers.gait import MIRROR, SPEED_LIMIT, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec, load_params
 from teachers.nao_joints import JOINTS
 from teachers.search import repair, start_gait
@@ -33,9 +34,6 @@ def world_for(tch):  # noqa: ANN001, ANN201 - Teacher -> sim.world.World
     return World(WorldOptions() if kp is None else WorldOptions(servo_kp=float(kp)))
 
 
-def reflex_of(tch):  # noqa: ANN001, ANN201 - Teacher -> HeadingParams | None
-    from teachers.heading import HeadingParams
-    return HeadingParams.from_json(json.loads(tch.metadata["heading_reflex"])) if "heading_reflex" in tch.metadata else None
 
 
 def test_there_is_a_committed_teacher() -> None:
@@ -81,7 +79,7 @@ def test_metadata_figures_come_from_playing_the_file(params: Path) -> None:
     assert meta.get("heading_reflex") == (json.loads(tch.metadata["heading_reflex"]) if "heading_reflex" in tch.metadata else None)
     cond = start_conditions(meta["starts"], meta["conditions_seed"])[1]
     w = world_for(tch)
-    r = play(w, teacher_targets(tch, w.joint_names), meta["seconds"], cond, meta["ramp_s"], reflex_of(tch))
+    r = play(w, teacher_targets(tch, w.joint_names), meta["seconds"], cond, meta["ramp_s"], from_metadata(tch.metadata))
     assert meta["speed_m_s"][0] <= round(r.speed, 3) <= meta["speed_m_s"][1], r.line()
     assert meta["lateral_m"][0] <= round(r.lateral, 2) <= meta["lateral_m"][1], r.line()
     assert meta["heading_deg"][0] <= round(r.heading_change_deg, 1) <= meta["heading_deg"][1], r.line()
