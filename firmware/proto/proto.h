@@ -12,6 +12,7 @@
  *   0x200+node   RPDO1 (servo target, controller command)
  *   0x280+node   TPDO2 (IMU accelerometer, controller diagnostics)
  *   0x300+node   RPDO2 (controller teacher samples)
+ *   0x380+node   TPDO3 (controller command diagnostics)
  * Nodes: 1..22 servos in SimSpark order (proto_joint_name), 23 IMU, 24 right foot, 25 left foot,
  * 32 the controller.
  *
@@ -59,6 +60,7 @@ extern "C" {
 #define PROTO_FC_RPDO1 0x200u
 #define PROTO_FC_TPDO2 0x280u
 #define PROTO_FC_RPDO2 0x300u
+#define PROTO_FC_TPDO3 0x380u
 #define PROTO_FC_HB 0x700u
 
 /* SYNC counter (CiA 301 synchronous counter overflow value 240): SYNC carries 1..240; every
@@ -82,6 +84,10 @@ extern "C" {
 #define PROTO_EMCY_PDO_LENGTH 0x8210u   /* PDO not processed due to length error */
 #define PROTO_EMCY_RPDO_TIMEOUT 0x8250u /* a cyclic input stopped arriving (the watchdog) */
 #define PROTO_EMCY_HEARTBEAT 0x8130u    /* heartbeat / life guard error */
+/* the controller's answer to a CTRL_CMD it did not carry out: class 0xFF00 "device specific"
+ * (CiA 301 leaves the low byte to the manufacturer): 0xFF00 | PROTO_CMD_REFUSED_* or
+ * PROTO_CMD_FAILED, info = the command */
+#define PROTO_EMCY_CMD_ANSWER 0xFF00u
 #define PROTO_EMCY_REG_GENERIC 0x01u    /* error register bit 0 */
 #define PROTO_EMCY_REG_COMM 0x10u       /* error register bit 4: communication */
 
@@ -105,6 +111,17 @@ extern "C" {
 #define PROTO_CMD_LOAD 5u
 #define PROTO_CMD_RESUME 6u
 #define PROTO_CMD_HOLD 7u
+/* what became of a command (CTRL_DIAG_CMD.last_result; low byte of the EMCY answer) */
+#define PROTO_CMD_ACCEPTED 0u
+#define PROTO_CMD_REFUSED_STATE 1u     /* not allowed in the controller's state */
+#define PROTO_CMD_REFUSED_UNLEARNED 2u /* needs learned parameters, there are none */
+#define PROTO_CMD_REFUSED_STALE 3u     /* resume while watched servo states are stale */
+#define PROTO_CMD_REFUSED_ARG 4u       /* argument out of range (slot > 3, nonzero for the rest) */
+#define PROTO_CMD_REFUSED_QUEUE 5u     /* more commands in one tick than the queue holds */
+#define PROTO_CMD_FAILED 6u            /* accepted, but the store/load/import failed */
+#define PROTO_CMD_RESULT_MAX 6u
+/* parameter slots of store/load (CTRL_CMD.arg) */
+#define PROTO_NV_SLOTS 4u
 
 /* teacher banks: bank b carries the joints of canonical index 3b, 3b+1, 3b+2 */
 #define PROTO_TEACH_BANKS 8u
@@ -125,6 +142,7 @@ typedef enum {
     PROTO_MSG_CTRL_DIAG,   /* 0x2A0 */
     PROTO_MSG_CTRL_CMD,    /* 0x220 */
     PROTO_MSG_CTRL_TEACH,  /* 0x320 */
+    PROTO_MSG_CTRL_DIAG_CMD, /* 0x3A0 */
     PROTO_MSG_COUNT
 } proto_msg_kind_t;
 
@@ -163,6 +181,15 @@ typedef struct {
     uint8_t overflow;                            /* saturating */
     uint8_t counter;
 } proto_ctrl_diag_t;
+typedef struct {
+    /* saturating counts of refused commands per reason, and of accepted ones that failed */
+    uint8_t refused_state, refused_unlearned, refused_stale, refused_arg, refused_queue, failed;
+    uint8_t last_command; /* 0 before the first command, else 1..7 */
+    uint8_t last_result;  /* PROTO_CMD_ACCEPTED / _REFUSED_* / _FAILED of that command */
+    uint8_t learned;      /* 1: valid learned parameters (store and free_run are possible) */
+    uint8_t stopping;     /* 1: the stop ramp to the home posture is running */
+    uint8_t counter;
+} proto_ctrl_diag_cmd_t;
 typedef struct { uint8_t command, arg, counter; } proto_ctrl_cmd_t;
 typedef struct {
     uint8_t bank;     /* 0..7 */
@@ -184,6 +211,7 @@ typedef struct {
         proto_foot_t foot;
         proto_ctrl_status_t status;
         proto_ctrl_diag_t diag;
+        proto_ctrl_diag_cmd_t diag_cmd;
         proto_ctrl_cmd_t cmd;
         proto_ctrl_teach_t teach;
     } u;

@@ -57,6 +57,7 @@ static const uint8_t proto_len[PROTO_MSG_COUNT] = {
     8u, /* CTRL_DIAG */
     3u, /* CTRL_CMD */
     8u, /* CTRL_TEACH */
+    8u, /* CTRL_DIAG_CMD */
 };
 
 /* identifier -> kind and node; PROTO_MSG_NONE when the id is not in the protocol */
@@ -95,6 +96,8 @@ static uint8_t classify(uint32_t id, uint8_t *node)
         return n == PROTO_NODE_CTRL ? (uint8_t)PROTO_MSG_CTRL_DIAG : (uint8_t)PROTO_MSG_NONE;
     case PROTO_FC_RPDO2:
         return n == PROTO_NODE_CTRL ? (uint8_t)PROTO_MSG_CTRL_TEACH : (uint8_t)PROTO_MSG_NONE;
+    case PROTO_FC_TPDO3:
+        return n == PROTO_NODE_CTRL ? (uint8_t)PROTO_MSG_CTRL_DIAG_CMD : (uint8_t)PROTO_MSG_NONE;
     default:
         return PROTO_MSG_NONE;
     }
@@ -203,6 +206,21 @@ int proto_decode(const proto_frame_t *f, proto_msg_t *m)
         if (!CNT_OK(d[7]))
             return PROTO_E_RANGE;
         break;
+    case PROTO_MSG_CTRL_DIAG_CMD:
+        r.u.diag_cmd.refused_state = d[0];
+        r.u.diag_cmd.refused_unlearned = d[1];
+        r.u.diag_cmd.refused_stale = d[2];
+        r.u.diag_cmd.refused_arg = d[3];
+        r.u.diag_cmd.refused_queue = d[4];
+        r.u.diag_cmd.failed = d[5];
+        r.u.diag_cmd.last_command = (uint8_t)(d[6] & 0x07u);
+        r.u.diag_cmd.last_result = (uint8_t)((d[6] >> 3) & 0x07u);
+        r.u.diag_cmd.learned = (uint8_t)((d[6] >> 6) & 0x01u);
+        r.u.diag_cmd.stopping = (uint8_t)((d[6] >> 7) & 0x01u);
+        r.u.diag_cmd.counter = d[7];
+        if (r.u.diag_cmd.last_result > PROTO_CMD_RESULT_MAX || !CNT_OK(d[7]))
+            return PROTO_E_RANGE;
+        break;
     case PROTO_MSG_CTRL_CMD:
         r.u.cmd.command = d[0];
         r.u.cmd.arg = d[1];
@@ -271,6 +289,7 @@ static uint32_t kind_id(uint8_t kind, uint8_t node)
     case PROTO_MSG_CTRL_CMD: return PROTO_FC_RPDO1 + node;
     case PROTO_MSG_IMU_ACCEL:
     case PROTO_MSG_CTRL_DIAG: return PROTO_FC_TPDO2 + node;
+    case PROTO_MSG_CTRL_DIAG_CMD: return PROTO_FC_TPDO3 + node;
     default: return PROTO_FC_RPDO2 + node; /* CTRL_TEACH */
     }
 }
@@ -382,6 +401,21 @@ int proto_encode(const proto_msg_t *m, proto_frame_t *f)
         put_u16(d, 2u, v->rx_lost);
         put_u16(d, 4u, v->rx_duplicate);
         d[6] = v->overflow;
+        d[7] = v->counter;
+        break;
+    }
+    case PROTO_MSG_CTRL_DIAG_CMD: {
+        const proto_ctrl_diag_cmd_t *v = &m->u.diag_cmd;
+        if (v->last_command > 7u || v->last_result > PROTO_CMD_RESULT_MAX || v->learned > 1u ||
+            v->stopping > 1u || !CNT_OK(v->counter))
+            return PROTO_E_RANGE;
+        d[0] = v->refused_state;
+        d[1] = v->refused_unlearned;
+        d[2] = v->refused_stale;
+        d[3] = v->refused_arg;
+        d[4] = v->refused_queue;
+        d[5] = v->failed;
+        d[6] = (uint8_t)(v->last_command | (v->last_result << 3) | (v->learned << 6) | (v->stopping << 7));
         d[7] = v->counter;
         break;
     }

@@ -32,6 +32,7 @@ FC_TPDO1 = 0x180
 FC_RPDO1 = 0x200
 FC_TPDO2 = 0x280
 FC_RPDO2 = 0x300
+FC_TPDO3 = 0x380
 FC_HB = 0x700
 
 NODE_IMU = 23
@@ -52,12 +53,17 @@ EMCY_SYNC_LENGTH = 0x8240     # unexpected SYNC data length
 EMCY_RPDO_TIMEOUT = 0x8250    # a synchronous RPDO did not arrive for the cycle
 EMCY_PROTOCOL = 0x8200        # protocol error (an RPDO value outside its range)
 EMCY_FOLLOWING = 0x8611       # CiA 402: following error (position far from target for long)
+EMCY_CMD_ANSWER = 0xFF00      # the controller's answer to a command it did not carry out (device
+                              # specific class; low byte = CTRL_DIAG_CMD.last_result, info = command)
 EMCY_REG_GENERIC, EMCY_REG_COMM, EMCY_REG_PROFILE = 0x01, 0x10, 0x20
 
 # CTRL_CMD commands (the DBC's comment on CTRL_CMD lists them; Protocol() checks)
 CMD_LEARN, CMD_STOP, CMD_FREE_RUN, CMD_STORE, CMD_LOAD, CMD_RESUME, CMD_HOLD = 1, 2, 3, 4, 5, 6, 7
 _CMD_NAMES = {"learn": CMD_LEARN, "stop": CMD_STOP, "free_run": CMD_FREE_RUN, "store": CMD_STORE,
               "load": CMD_LOAD, "resume": CMD_RESUME, "hold": CMD_HOLD}
+# what became of a command (CTRL_DIAG_CMD.last_result; the DBC's value table, Protocol() checks)
+CMD_RESULTS = ("accepted", "refused_state", "refused_unlearned", "refused_stale", "refused_arg",
+               "refused_queue", "failed")
 
 
 class ProtocolError(ValueError):
@@ -129,7 +135,7 @@ def _kind_of(name: str) -> str:
             return kind
     return {"NMT": "nmt", "SYNC": "sync", "IMU_GYRO": "imu_gyro", "IMU_ACCEL": "imu_accel",
             "FOOT_R": "foot", "FOOT_L": "foot", "CTRL_STATUS": "ctrl_status", "CTRL_DIAG": "ctrl_diag",
-            "CTRL_CMD": "ctrl_cmd", "CTRL_TEACH": "ctrl_teach"}.get(name, "other")
+            "CTRL_DIAG_CMD": "ctrl_diag_cmd", "CTRL_CMD": "ctrl_cmd", "CTRL_TEACH": "ctrl_teach"}.get(name, "other")
 
 
 class Protocol:
@@ -204,6 +210,10 @@ class Protocol:
         self._need("CTRL_DIAG", FC_TPDO2 + NODE_CTRL)
         self._need("CTRL_CMD", FC_RPDO1 + NODE_CTRL)
         self._need("CTRL_TEACH", FC_RPDO2 + NODE_CTRL)
+        self._need("CTRL_DIAG_CMD", FC_TPDO3 + NODE_CTRL, 8)
+        results = self._msg["CTRL_DIAG_CMD"].get_signal_by_name("last_result").choices or {}
+        if tuple(str(results.get(i)) for i in range(len(CMD_RESULTS))) != CMD_RESULTS:
+            raise ProtocolError(f"{self.path}: CTRL_DIAG_CMD.last_result does not list {', '.join(CMD_RESULTS)}")
         for node in (NODE_IMU, NODE_FOOT_R, NODE_FOOT_L, NODE_CTRL):
             self._need(self.name_of(FC_EMCY + node, "EMCY"), FC_EMCY + node)
             self._need(self.name_of(FC_HB + node, "HB"), FC_HB + node, 1)

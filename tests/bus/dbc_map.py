@@ -26,6 +26,9 @@ _FIELDS = {
     "FOOT": ("foot", ["force_z", "cop_x", "cop_y", "contact", "counter"]),
     "CTRL_STATUS": ("status", ["mode", "stage", "teacher_needed", "hold", "omega", "k", "error", "counter"]),
     "CTRL_DIAG": ("diag", ["rx_malformed", "rx_lost", "rx_duplicate", "overflow", "counter"]),
+    "CTRL_DIAG_CMD": ("diag_cmd", ["refused_state", "refused_unlearned", "refused_stale", "refused_arg",
+                                   "refused_queue", "failed", "last_command", "last_result", "learned",
+                                   "stopping", "counter"]),
     "CTRL_CMD": ("cmd", ["command", "arg", "counter"]),
     "CTRL_TEACH": ("teach", ["bank", "counter"]),
 }
@@ -34,6 +37,7 @@ _KIND = {
     "SERVO_STATE": "PROTO_MSG_SERVO_STATE", "SERVO_CMD": "PROTO_MSG_SERVO_CMD",
     "IMU_GYRO": "PROTO_MSG_IMU_GYRO", "IMU_ACCEL": "PROTO_MSG_IMU_ACCEL", "FOOT": "PROTO_MSG_FOOT",
     "CTRL_STATUS": "PROTO_MSG_CTRL_STATUS", "CTRL_DIAG": "PROTO_MSG_CTRL_DIAG",
+    "CTRL_DIAG_CMD": "PROTO_MSG_CTRL_DIAG_CMD",
     "CTRL_CMD": "PROTO_MSG_CTRL_CMD", "CTRL_TEACH": "PROTO_MSG_CTRL_TEACH",
 }
 
@@ -44,9 +48,10 @@ def load_db() -> cantools.database.Database:
 
 def family(name: str) -> str:
     """The message family (the C kind) of a DBC message name."""
-    for fam in ("SERVO_STATE", "SERVO_CMD", "IMU_GYRO", "IMU_ACCEL", "CTRL_STATUS", "CTRL_DIAG",
-                "CTRL_CMD", "CTRL_TEACH", "EMCY", "HB", "FOOT", "NMT", "SYNC"):
-        if name == fam or name.startswith(fam + "_") or (fam == "FOOT" and name.startswith("FOOT")):
+    for fam in ("SERVO_STATE", "SERVO_CMD", "IMU_GYRO", "IMU_ACCEL", "CTRL_STATUS", "CTRL_DIAG_CMD",
+                "CTRL_DIAG", "CTRL_CMD", "CTRL_TEACH", "EMCY", "HB", "FOOT", "NMT", "SYNC"):
+        exact = fam.startswith("CTRL_")  # CTRL_DIAG_CMD is not a CTRL_DIAG
+        if name == fam or (not exact and name.startswith(fam + "_")) or (fam == "FOOT" and name.startswith("FOOT")):
             return fam
     raise KeyError(name)
 

@@ -21,12 +21,13 @@ def test_frame_bits_iso11898() -> None:
 
 def test_load_matches_hand_count() -> None:
     # per tick: SYNC(1 B) + 22 servo states (8 B) + 22 targets (4 B) + gyro, accel (7 B)
-    # + 2 feet (8 B) + status, diag (8 B) + 8 teacher banks (8 B); 26 heartbeats (1 B) a second
+    # + 2 feet (8 B) + status, diag (8 B) + 8 teacher banks (8 B); 26 heartbeats (1 B) and the
+    # command diagnostics (8 B, sent with the controller's heartbeat) a second
     per_tick = 65 + 22 * 135 + 22 * 95 + 2 * 125 + 2 * 135 + 2 * 135 + 8 * 135
-    want = (per_tick * 50 + 26 * 65) / 1e6 * 100
+    want = (per_tick * 50 + 26 * 65 + 135) / 1e6 * 100
     assert busload.bus_load_pct(20.0) == pytest.approx(want, rel=1e-12)
     assert busload.bus_load_pct(20.0) <= 70.0
-    two_banks = (per_tick - 6 * 135) * 50 + 26 * 65
+    two_banks = (per_tick - 6 * 135) * 50 + 26 * 65 + 135
     assert busload.bus_load_pct(20.0, teach_banks=2) == pytest.approx(two_banks / 1e4, rel=1e-12)
     assert busload.bus_load_pct(5.0) > 100.0  # 200 Hz does not fit (DESIGN.md)
 
@@ -34,7 +35,7 @@ def test_load_matches_hand_count() -> None:
 def test_cli() -> None:
     r = subprocess.run([sys.executable, "-m", "firmware.proto.busload"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)
-    assert r.returncode == 0 and "35.1 % of 1 Mbit/s" in r.stdout
+    assert r.returncode == 0 and "35.2 % of 1 Mbit/s" in r.stdout
     r = subprocess.run([sys.executable, "-m", "firmware.proto.busload", "--tick-ms", "5"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1  # over 70 %
