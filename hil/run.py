@@ -308,6 +308,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             "rtt_p50_us": st.rtt_percentile_us(50), "rtt_p99_us": st.rtt_percentile_us(99),
             "rtt_max_us": (max(st.rtt_s) * 1e6) if st.rtt_s else None,
             "ctrl_diag": drv.last_diag if drv else None, "ctrl_status": drv.last_status if drv else None,
+            "ctrl_cmd_diag": getattr(drv, "last_cmd_diag", None) if drv else None,
         })
     sim_s = max(world.time, cfg.tick_s)
     summary["bus_load_pct_measured"] = round(log.load_pct(sim_s), 3)

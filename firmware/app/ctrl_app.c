@@ -18,12 +18,63 @@ static uint32_t sat_add(uint32_t v, uint32_t d) { return v > UINT32_MAX - d ? UI
 
 static uint16_t sat_u16(uint32_t v) { return v > 0xFFFFu ? (uint16_t)0xFFFFu : (uint16_t)v; }
 
-/* log a counter on its 1st, 10th, 100th, ... occurrence: visible, yet bounded under a flood */
+static uint8_t sat_u8(uint32_t v) { return v > 0xFFu ? (uint8_t)0xFFu : (uint8_t)v; }
+
+/* log a counter on its 1st, 10th, 100th, ... occurrence (the heading reflex's stale run) */
 static int decade(uint32_t n)
 {
     while (n >= 10u && n % 10u == 0u)
         n /= 10u;
     return n == 1u;
+}
+
+/* ---- rate-limited log lines: a flood of frames must not become a flood of lines ----
+ * The first event of a kind is logged at once; later ones within a second (of ticks) are only
+ * counted, and one line per second says how many were not shown. Ticks, not a clock: the log
+ * stays deterministic in lockstep. */
+static const char *const log_more_text[CTRL_N_LOG] = {
+    "rx: malformed frames ignored, lines not shown (a=not shown, b=malformed so far)",
+    "rx: frames of another producer ignored, lines not shown (a=not shown, b=foreign so far)",
+    "rx: EMCY from nodes, lines not shown (a=not shown, b=EMCY received so far)",
+    "rx: commands dropped (queue full), lines not shown (a=not shown, b=dropped so far)",
+    "rx: SYNC counter jumps, lines not shown (a=not shown, b=jumps so far)",
+    "commands done, lines not shown (a=not shown, b=done so far)",
+    "commands refused, lines not shown (a=not shown, b=refused so far)",
+    "commands failed, lines not shown (a=not shown, b=failed so far)",
+};
+
+static void log_more(ctrl_t *c, unsigned k)
+{
+    ctrl_ratelog_t *r = &c->logs[k];
+    LOG(c, k == CTRL_LOG_CMD_DONE ? PORT_LOG_INFO : PORT_LOG_WARN, log_more_text[k], r->quiet, r->total);
+    r->quiet = 0u;
+    r->next = sat_add(c->n.ticks, c->ticks_per_s);
+    c->log_quiet = (uint8_t)(c->log_quiet & ~(1u << k));
+}
+
+/* one event of kind k: 1 when its own line may be logged now */
+static int log_take(ctrl_t *c, unsigned k)
+{
+    ctrl_ratelog_t *r = &c->logs[k];
+    r->total = sat_inc(r->total);
+    if (c->n.ticks < r->next) {
+        r->quiet = sat_inc(r->quiet);
+        c->log_quiet = (uint8_t)(c->log_quiet | (1u << k));
+        return 0;
+    }
+    if (r->quiet != 0u)
+        log_more(c, k);
+    r->next = sat_add(c->n.ticks, c->ticks_per_s);
+    return 1;
+}
+
+/* end of a tick: the "not shown" line of every kind whose second is over */
+static void log_flush(ctrl_t *c)
+{
+    unsigned k;
+    for (k = 0u; k < CTRL_N_LOG; k++)
+        if ((((unsigned)c->log_quiet >> k) & 1u) && c->n.ticks >= c->logs[k].next)
+            log_more(c, k);
 }
 
 void ctrl_default_config(ctrl_config_t *cfg)
@@ -42,6 +93,7 @@ void ctrl_default_config(ctrl_config_t *cfg)
     cfg->watch_mask = (1u << PROTO_N_SERVOS) - 1u;
     cfg->watchdog_ticks = 3u;
     cfg->heartbeat_ticks = 50u;
+    cfg->stop_ramp_ticks = 100u; /* 2 s: measured on the simulated NAO (firmware/app/README.md) */
 }
 
 static int check_config(const ctrl_config_t *cfg)
@@ -63,6 +115,8 @@ static int check_config(const ctrl_config_t *cfg)
     if (cfg->watchdog_ticks < 1u || cfg->watchdog_ticks > 1000u)
         return CTRL_E_CONFIG;
     if ((cfg->watch_mask >> PROTO_N_SERVOS) != 0u)
+        return CTRL_E_CONFIG;
+    if (cfg->stop_ramp_ticks > 1000u)
         return CTRL_E_CONFIG;
     for (i = 0u; i < PROTO_N_SERVOS; i++)
         if (cfg->home[i] < proto_joint_lo(i) || cfg->home[i] > proto_joint_hi(i))
@@ -86,6 +140,7 @@ int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
     memset(c, 0, sizeof *c);
     c->cfg = *cfg;
     c->port = port;
+    c->ticks_per_s = 1000000u / cfg->tick_us;
     fix_ctx_init(&c->fx);
     cc.tick_us = cfg->tick_us;
     cc.substeps = (uint16_t)(cfg->tick_us / 1000u); /* 1 ms oscillator steps (DESIGN.md) */
@@ -157,10 +212,40 @@ void ctrl_heartbeat_preop(ctrl_t *c)
     c->n_tx = 0u;
 }
 
+/* queues an EMCY for this tick's frames; of several, the most important one goes out */
+static void emcy_queue(ctrl_t *c, uint8_t prio, uint16_t code, uint8_t info)
+{
+    if (prio <= c->emcy_prio)
+        return;
+    c->emcy_prio = prio;
+    c->emcy_code = code;
+    c->emcy_info = info;
+}
+
+/* what became of a command: CTRL_DIAG_CMD this tick, and an EMCY for a refusal or failure
+ * (at most one per CTRL_EMCY_INHIBIT_US: a flood of forged commands gets counted, not echoed) */
+static void cmd_result(ctrl_t *c, uint8_t command, uint8_t result)
+{
+    c->last_command = (uint8_t)(command <= PROTO_CMD_HOLD ? command : 0u);
+    c->last_result = result;
+    c->cmd_diag_due = 1u;
+    if (result != PROTO_CMD_ACCEPTED && c->n.ticks >= c->emcy_answer_next)
+        emcy_queue(c, 1u, (uint16_t)(PROTO_EMCY_CMD_ANSWER | result), command);
+}
+
+static int refuse(ctrl_t *c, uint8_t command, uint8_t reason, const char *why, int32_t b)
+{
+    c->n.refused[reason - 1u] = sat_inc(c->n.refused[reason - 1u]);
+    cmd_result(c, command, reason);
+    if (log_take(c, CTRL_LOG_CMD_REFUSED))
+        LOG(c, PORT_LOG_WARN, why, command, b);
+    return CTRL_E_REFUSED;
+}
+
 static void malformed(ctrl_t *c, const proto_frame_t *f, int rc)
 {
     c->n.rx_malformed = sat_inc(c->n.rx_malformed);
-    if (decade(c->n.rx_malformed))
+    if (log_take(c, CTRL_LOG_MALFORMED))
         LOG(c, PORT_LOG_WARN,
             rc == PROTO_E_ID ? "rx: unknown frame ignored (a=id, b=count)"
             : rc == PROTO_E_LEN ? "rx: frame of wrong length ignored (a=id, b=count)"
@@ -186,7 +271,7 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
         if (c->cfg.produce_sync) {
             /* two SYNC producers on one bus is a wiring/config fault: count, keep our timing */
             c->n.rx_foreign = sat_inc(c->n.rx_foreign);
-            if (decade(c->n.rx_foreign))
+            if (log_take(c, CTRL_LOG_FOREIGN))
                 LOG(c, PORT_LOG_WARN, "rx: SYNC from another producer ignored (a=counter, b=count)",
                     m.u.sync.counter, c->n.rx_foreign);
             return CTRL_RX_NONE;
@@ -221,9 +306,12 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
         if (c->n_cmd < CTRL_CMD_QUEUE) {
             c->cmdq[c->n_cmd++] = m.u.cmd;
         } else {
-            c->n.commands_failed = sat_inc(c->n.commands_failed);
-            LOG(c, PORT_LOG_WARN, "rx: command queue full, command dropped (a=command, b=queued)",
-                m.u.cmd.command, c->n_cmd);
+            c->n.commands = sat_inc(c->n.commands);
+            c->n.refused[PROTO_CMD_REFUSED_QUEUE - 1u] = sat_inc(c->n.refused[PROTO_CMD_REFUSED_QUEUE - 1u]);
+            cmd_result(c, m.u.cmd.command, PROTO_CMD_REFUSED_QUEUE);
+            if (log_take(c, CTRL_LOG_QUEUE))
+                LOG(c, PORT_LOG_WARN, "rx: command queue full, command dropped (a=command, b=queued)",
+                    m.u.cmd.command, c->n_cmd);
         }
         return CTRL_RX_NONE;
     case PROTO_MSG_IMU_GYRO:
@@ -239,8 +327,9 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
     case PROTO_MSG_EMCY:
         if (m.node != PROTO_NODE_CTRL) {
             c->n.emcy_rx = sat_inc(c->n.emcy_rx);
-            LOG(c, PORT_LOG_WARN, "rx: EMCY from a node (a=node, b=error code)", m.node,
-                m.u.emcy.error_code);
+            if (log_take(c, CTRL_LOG_EMCY_RX))
+                LOG(c, PORT_LOG_WARN, "rx: EMCY from a node (a=node, b=error code)", m.node,
+                    m.u.emcy.error_code);
         }
         return CTRL_RX_NONE;
     case PROTO_MSG_SERVO_CMD:
@@ -248,7 +337,7 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
     case PROTO_MSG_CTRL_DIAG:
         /* frames only this controller should send: a second controller on the bus */
         c->n.rx_foreign = sat_inc(c->n.rx_foreign);
-        if (decade(c->n.rx_foreign))
+        if (log_take(c, CTRL_LOG_FOREIGN))
             LOG(c, PORT_LOG_WARN, "rx: frame of another controller ignored (a=id, b=count)", f->id,
                 c->n.rx_foreign);
         return CTRL_RX_NONE;
@@ -257,64 +346,143 @@ int ctrl_on_frame(ctrl_t *c, const proto_frame_t *f, uint8_t *sync_counter)
     }
 }
 
-int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg)
+static int accept(ctrl_t *c, uint8_t command, const char *what, int32_t b)
 {
-    int rc = CPG_OK;
-    unsigned i;
-    if (c == 0)
-        return CTRL_E_NULL;
+    cmd_result(c, command, PROTO_CMD_ACCEPTED);
+    if (log_take(c, CTRL_LOG_CMD_DONE))
+        LOG(c, PORT_LOG_INFO, what, command, b);
+    return CTRL_OK;
+}
+
+static int failed(ctrl_t *c, uint8_t command, int rc)
+{
+    c->n.commands_failed = sat_inc(c->n.commands_failed);
+    cmd_result(c, command, PROTO_CMD_FAILED);
+    if (log_take(c, CTRL_LOG_CMD_FAILED))
+        LOG(c, PORT_LOG_WARN, "command failed (a=command, b=error code)", command, rc);
+    return rc;
+}
+
+/* resume of a watchdog hold: every watched servo seen so far answered within the watchdog window,
+ * i.e. the watchdog would not trip again on this tick's inputs. 0 and *node = the first stale
+ * servo's node otherwise. */
+static int servos_fresh(const ctrl_t *c, uint8_t prev, unsigned *node)
+{
+    unsigned j;
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        if (!((c->cfg.watch_mask >> j) & 1u) || !c->servo_seen[j] || c->servo[j].counter == prev)
+            continue;
+        if ((uint32_t)c->stale[j] + 1u >= c->cfg.watchdog_ticks) {
+            *node = j + 1u;
+            return 0;
+        }
+    }
+    return 1;
+}
+
+/* One command against the state (firmware/app/README.md, "Commands"). next: the command queued
+ * right after it in the same tick (0 if none): load while learning is the soft start's handover
+ * to stored parameters and is accepted only together with the free_run that completes it. */
+static int apply_command(ctrl_t *c, uint8_t command, uint8_t arg, uint8_t next)
+{
+    cpg_status_t st;
+    unsigned node = 0u;
+    uint8_t prev;
+    int rc, idle, held;
     c->n.commands = sat_inc(c->n.commands);
+    if (command < PROTO_CMD_LEARN || command > PROTO_CMD_HOLD)
+        return refuse(c, command, PROTO_CMD_REFUSED_ARG, "command refused: unknown command (a=command, b=argument)", arg);
+    if (command == PROTO_CMD_STORE || command == PROTO_CMD_LOAD ? arg >= PROTO_NV_SLOTS : arg != 0u)
+        return refuse(c, command, PROTO_CMD_REFUSED_ARG,
+                      "command refused: argument out of range, slot 0..3 for store/load, else 0 (a=command, b=argument)", arg);
+    cpg_get_status(&c->cpg, &st);
+    idle = st.mode == (uint8_t)CPG_MODE_IDLE;
+    held = c->hold != 0u;
     switch (command) {
     case PROTO_CMD_LEARN:
-        rc = cpg_learn(&c->cpg);
-        if (rc == CPG_OK)
-            hdg_reset(&c->hdg); /* a new walk: heading and its integral from 0 */
-        break;
+        /* learning passes the teacher through to the servos: from a walk that jumps to a teacher
+         * that may not be streamed at all; restarting a learning run loses it */
+        if (held)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: learn while held, resume first (a=command, b=CPG mode)", st.mode);
+        if (!idle || c->stopping)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: learn only from idle, stop first (a=command, b=CPG mode)", st.mode);
+        (void)cpg_learn(&c->cpg); /* valid c: cannot fail */
+        hdg_reset(&c->hdg);       /* a new walk: heading and its integral from 0 */
+        c->learned = 0u;
+        return accept(c, command, "learn: learning, the teacher drives the joints (a=command, b=0)", 0);
     case PROTO_CMD_STOP:
-        rc = cpg_stop(&c->cpg);
-        break;
-    case PROTO_CMD_FREE_RUN:
-        rc = cpg_free_run(&c->cpg);
-        break;
-    case PROTO_CMD_STORE:
-        rc = cpg_export(&c->cpg, &c->params);
-        if (rc == CPG_OK) {
-            rc = c->port->nv_write == 0 ? PORT_E_NOSTORE
-                 : c->port->nv_write(c->port->user, arg, (const uint8_t *)&c->params,
-                                     (uint32_t)sizeof c->params);
+        /* always obeyed: the safe way out of any state */
+        if (c->stopping)
+            return accept(c, command, "stop: already ramping to the home posture (a=command, b=ticks done)", c->ramp_k);
+        if (c->cfg.stop_ramp_ticks == 0u || !c->cpg_active) {
+            (void)cpg_stop(&c->cpg); /* no ramp configured, or nothing to ramp from: at home */
+            return accept(c, command, "stop: CPG idle, posture kept (a=command, b=0)", 0);
         }
-        break;
+        c->stopping = 1u;
+        c->ramp_k = 0u;
+        if (held || idle)
+            (void)cpg_stop(&c->cpg); /* the gait never restarts: after resume only the ramp runs */
+        return accept(c, command, "stop: ramp to the home posture (a=command, b=ramp ticks)", c->cfg.stop_ramp_ticks);
+    case PROTO_CMD_FREE_RUN:
+        if (held)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: free_run while held, resume first (a=command, b=CPG mode)", st.mode);
+        if (c->stopping || (!idle && st.mode != (uint8_t)CPG_MODE_LOCKED))
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE,
+                          "command refused: free_run only from locked, or from idle with learned parameters (a=command, b=CPG mode)", st.mode);
+        if (idle && !c->learned)
+            return refuse(c, command, PROTO_CMD_REFUSED_UNLEARNED, "command refused: free_run with nothing learned or loaded (a=command, b=CPG mode)", st.mode);
+        rc = cpg_free_run(&c->cpg);
+        return rc != CPG_OK ? failed(c, command, rc) : accept(c, command, "free_run: the CPG walks on its own (a=command, b=0)", 0);
+    case PROTO_CMD_STORE:
+        /* never over a good slot with parameters that were not learned to the end */
+        if (!c->learned)
+            return refuse(c, command, PROTO_CMD_REFUSED_UNLEARNED, "command refused: store with nothing learned, slot untouched (a=command, b=slot)", arg);
+        if (st.mode != (uint8_t)CPG_MODE_LOCKED && st.mode != (uint8_t)CPG_MODE_FREE)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: store only while locked or free, slot untouched (a=command, b=slot)", arg);
+        rc = cpg_export(&c->cpg, &c->params);
+        if (rc == CPG_OK)
+            rc = c->port->nv_write == 0 ? PORT_E_NOSTORE
+                 : c->port->nv_write(c->port->user, arg, (const uint8_t *)&c->params, (uint32_t)sizeof c->params);
+        return rc != 0 ? failed(c, command, rc) : accept(c, command, "store: learned parameters stored (a=command, b=slot)", arg);
     case PROTO_CMD_LOAD:
+        if (held || c->stopping)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: load while held or stopping (a=command, b=CPG mode)", st.mode);
+        if (!idle && !(st.mode == (uint8_t)CPG_MODE_LEARNING && next == PROTO_CMD_FREE_RUN))
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE,
+                          "command refused: load only from idle, or while learning with free_run in the same tick (a=command, b=CPG mode)", st.mode);
         rc = c->port->nv_read == 0 ? PORT_E_NOSTORE
              : c->port->nv_read(c->port->user, arg, (uint8_t *)&c->params, (uint32_t)sizeof c->params);
         if (rc == PORT_OK)
             rc = cpg_import(&c->cpg, &c->params);
-        break;
+        if (rc != 0)
+            return failed(c, command, rc);
+        c->learned = 1u;
+        return accept(c, command, "load: learned parameters loaded, CPG idle (a=command, b=slot)", arg);
     case PROTO_CMD_RESUME:
-        if (c->hold) {
-            c->hold = 0u;
-            for (i = 0u; i < PROTO_N_SERVOS; i++)
-                c->stale[i] = 0u;
-            c->pending_emcy = 2u; /* EMCY "error reset" (CiA 301: code 0) */
-            LOG(c, PORT_LOG_INFO, "resume: gait released (a=tick, b=0)", c->n.ticks, 0);
-        }
-        break;
-    case PROTO_CMD_HOLD:
-        if (!c->hold)
-            LOG(c, PORT_LOG_INFO, "hold: posture held by command (a=tick, b=0)", c->n.ticks, 0);
-        c->hold = 1u;
-        break;
-    default:
-        rc = CTRL_E_CONFIG;
-        break;
+        if (!held)
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: resume with nothing held (a=command, b=CPG mode)", st.mode);
+        prev = c->started ? c->counter : 0u;
+        if ((c->hold & CTRL_HOLD_WATCHDOG) && !servos_fresh(c, prev, &node))
+            return refuse(c, command, PROTO_CMD_REFUSED_STALE,
+                          "command refused: resume while a watched servo is stale, hold kept (a=command, b=node)", (int32_t)node);
+        if (c->hold & CTRL_HOLD_WATCHDOG)
+            emcy_queue(c, 2u, PROTO_EMCY_NO_ERROR, 0u); /* EMCY "error reset" (CiA 301: code 0) */
+        c->hold = 0u;
+        return accept(c, command, "resume: hold released (a=command, b=tick)", (int32_t)c->n.ticks);
+    default: /* PROTO_CMD_HOLD */
+        /* a walking biped frozen in mid-step falls: hold is for a robot at rest */
+        if (!held && (!idle || c->stopping))
+            return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: hold while the gait runs, stop first (a=command, b=CPG mode)", st.mode);
+        c->hold = (uint8_t)(c->hold | CTRL_HOLD_COMMAND);
+        return accept(c, command, "hold: posture held by command (a=command, b=tick)", (int32_t)c->n.ticks);
     }
-    if (rc != 0) {
-        c->n.commands_failed = sat_inc(c->n.commands_failed);
-        LOG(c, PORT_LOG_WARN, "command failed (a=command, b=error code)", command, rc);
-        return rc;
-    }
-    LOG(c, PORT_LOG_INFO, "command done (a=command, b=argument)", command, arg);
-    return CTRL_OK;
+}
+
+int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg)
+{
+    if (c == 0)
+        return CTRL_E_NULL;
+    return apply_command(c, command, arg, 0u);
 }
 
 /* the watched servos: fresh when they answered the previous SYNC; the watchdog */
@@ -334,10 +502,9 @@ static void check_servos(ctrl_t *c, uint8_t prev, uint8_t counter)
         if (c->stale[j] >= c->cfg.watchdog_ticks && first == 0u)
             first = j + 1u;
     }
-    if (first != 0u && !c->hold) {
-        c->hold = 1u;
-        c->pending_emcy = 1u;
-        c->emcy_info = (uint8_t)first;
+    if (first != 0u && !(c->hold & CTRL_HOLD_WATCHDOG)) {
+        c->hold = (uint8_t)(c->hold | CTRL_HOLD_WATCHDOG);
+        emcy_queue(c, 3u, PROTO_EMCY_RPDO_TIMEOUT, (uint8_t)first);
         c->n.watchdog_trips = sat_inc(c->n.watchdog_trips);
         LOG(c, PORT_LOG_ERROR, "watchdog: servo state stopped, gait stopped, posture held (a=node, b=sync)",
             first, counter);
@@ -418,6 +585,36 @@ static void heading_reflex(ctrl_t *c, uint8_t prev)
     }
 }
 
+/* step 3b: the stop ramp, target = home + (1 - s) (gait target - home), s = smoothstep(k / n);
+ * weights in Q15 (|target - home| < 2^16, so the products stay in int32) */
+static void stop_ramp(ctrl_t *c)
+{
+    const uint32_t n = c->cfg.stop_ramp_ticks;
+    uint32_t x, s;
+    int32_t w, d, p;
+    unsigned j;
+    c->ramp_k++;
+    if (c->ramp_k >= n) {
+        for (j = 0u; j < PROTO_N_SERVOS; j++)
+            c->target[j] = c->cfg.home[j];
+        (void)cpg_stop(&c->cpg);
+        c->stopping = 0u;
+        c->cpg_active = 0u; /* the posture stays home until learn or free_run */
+        c->cmd_diag_due = 1u; /* CTRL_DIAG_CMD says the stop is done */
+        LOG(c, PORT_LOG_INFO, "stop: home posture reached, CPG idle (a=tick, b=0)", c->n.ticks + 1u, 0);
+        return;
+    }
+    x = ((uint32_t)c->ramp_k << 15) / n;              /* Q15, 0..1 */
+    s = ((x * x) >> 15) * (3u * 32768u - 2u * x) >> 15; /* Q15 smoothstep */
+    w = (int32_t)(32768u - s);                         /* Q15 weight of the gait */
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        d = (int32_t)c->target[j] - (int32_t)c->cfg.home[j];
+        p = d * w;
+        p = (p >= 0 ? p + 16384 : p - 16384) / 32768; /* to nearest, ties away from 0 */
+        c->target[j] = (int16_t)(c->cfg.home[j] + p); /* between home and the target: in limits */
+    }
+}
+
 uint8_t ctrl_next_counter(const ctrl_t *c)
 {
     return proto_sync_next(c == 0 ? 0u : c->counter);
@@ -429,7 +626,7 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
     cpg_status_t st;
     uint8_t prev;
     unsigned i, d, n;
-    int mode = 0, have_teach;
+    int mode = 0, have_teach, hb;
 
     if (c == 0)
         return CTRL_E_NULL;
@@ -440,17 +637,19 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
         d = proto_sync_delta(c->counter, counter);
         if (d > 1u) {
             c->n.rx_lost = sat_add(c->n.rx_lost, d - 1u); /* SYNCs we never saw */
-            LOG(c, PORT_LOG_WARN, "rx: SYNC counter jumped, ticks lost (a=lost, b=counter)", d - 1u,
-                counter);
+            if (log_take(c, CTRL_LOG_SYNC_JUMP))
+                LOG(c, PORT_LOG_WARN, "rx: SYNC counter jumped, ticks lost (a=lost, b=counter)", d - 1u,
+                    counter);
         }
     }
     c->n_tx = 0u;
 
-    /* 1. commands, in arrival order */
+    /* 1. commands, in arrival order, each checked against the state it finds */
     n = c->n_cmd;
     c->n_cmd = 0u;
     for (i = 0u; i < n; i++)
-        (void)ctrl_command(c, c->cmdq[i].command, c->cmdq[i].arg);
+        (void)apply_command(c, c->cmdq[i].command, c->cmdq[i].arg,
+                            i + 1u < n ? c->cmdq[i + 1u].command : (uint8_t)0u);
 
     /* 2. inputs */
     check_servos(c, prev, counter);
@@ -472,6 +671,9 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
             /* 3a. the heading reflex (off: nothing at all happens here) */
             if (c->cpg_active && c->hdg_on)
                 heading_reflex(c, prev);
+            /* 3b. the stop ramp */
+            if (c->stopping)
+                stop_ramp(c);
         }
     }
 
@@ -492,24 +694,48 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
         m.u.servo_cmd.counter = counter;
         tx(c, &m);
     }
-    if (c->pending_emcy != 0u) {
+    if (c->emcy_prio != 0u) {
         memset(&m, 0, sizeof m);
         m.kind = PROTO_MSG_EMCY;
         m.node = PROTO_NODE_CTRL;
-        if (c->pending_emcy == 1u) {
-            m.u.emcy.error_code = PROTO_EMCY_RPDO_TIMEOUT;
-            m.u.emcy.error_register = PROTO_EMCY_REG_GENERIC | PROTO_EMCY_REG_COMM;
-            m.u.emcy.info = c->emcy_info;
-        }
+        m.u.emcy.error_code = c->emcy_code;
+        /* the error register as it stands: generic + communication while the watchdog holds */
+        m.u.emcy.error_register = (uint8_t)((c->hold & CTRL_HOLD_WATCHDOG) ? PROTO_EMCY_REG_GENERIC | PROTO_EMCY_REG_COMM : 0u);
+        m.u.emcy.info = c->emcy_info;
         m.u.emcy.counter = counter;
         tx(c, &m);
-        c->pending_emcy = 0u;
+        if (c->emcy_prio == 1u) {
+            d = c->cfg.tick_us >= CTRL_EMCY_INHIBIT_US ? 1u : CTRL_EMCY_INHIBIT_US / c->cfg.tick_us;
+            c->emcy_answer_next = sat_add(c->n.ticks, d);
+        }
+        c->emcy_prio = 0u;
     }
     c->n.ticks = sat_inc(c->n.ticks);
-    if (c->cfg.heartbeat_ticks != 0u && (c->n.ticks - 1u) % c->cfg.heartbeat_ticks == 0u)
+    hb = c->cfg.heartbeat_ticks != 0u && (c->n.ticks - 1u) % c->cfg.heartbeat_ticks == 0u;
+    if (hb)
         tx_heartbeat(c, PROTO_HB_OPERATIONAL);
 
     cpg_get_status(&c->cpg, &st);
+    if ((st.mode == (uint8_t)CPG_MODE_LOCKED || st.mode == (uint8_t)CPG_MODE_FREE) && !st.teacher_needed)
+        c->learned = 1u; /* learning ran to the end: these parameters may be stored */
+    if (c->cmd_diag_due || hb) {
+        memset(&m, 0, sizeof m);
+        m.kind = PROTO_MSG_CTRL_DIAG_CMD;
+        m.node = PROTO_NODE_CTRL;
+        m.u.diag_cmd.refused_state = sat_u8(c->n.refused[PROTO_CMD_REFUSED_STATE - 1u]);
+        m.u.diag_cmd.refused_unlearned = sat_u8(c->n.refused[PROTO_CMD_REFUSED_UNLEARNED - 1u]);
+        m.u.diag_cmd.refused_stale = sat_u8(c->n.refused[PROTO_CMD_REFUSED_STALE - 1u]);
+        m.u.diag_cmd.refused_arg = sat_u8(c->n.refused[PROTO_CMD_REFUSED_ARG - 1u]);
+        m.u.diag_cmd.refused_queue = sat_u8(c->n.refused[PROTO_CMD_REFUSED_QUEUE - 1u]);
+        m.u.diag_cmd.failed = sat_u8(c->n.commands_failed);
+        m.u.diag_cmd.last_command = c->last_command;
+        m.u.diag_cmd.last_result = c->last_result;
+        m.u.diag_cmd.learned = c->learned;
+        m.u.diag_cmd.stopping = c->stopping;
+        m.u.diag_cmd.counter = counter;
+        tx(c, &m);
+        c->cmd_diag_due = 0u;
+    }
     memset(&m, 0, sizeof m);
     m.kind = PROTO_MSG_CTRL_DIAG;
     m.node = PROTO_NODE_CTRL;
@@ -527,7 +753,7 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
     m.u.status.mode = (uint8_t)(st.mode & 3u);
     m.u.status.stage = (uint8_t)(st.stage > 5u ? 5u : st.stage);
     m.u.status.teacher_needed = (uint8_t)(st.teacher_needed ? 1u : 0u);
-    m.u.status.hold = c->hold;
+    m.u.status.hold = (uint8_t)(c->hold != 0u ? 1u : 0u);
     m.u.status.omega = q16_to_e3(st.omega_q16);
     m.u.status.k = q27_to_e4(st.k_q27);
     m.u.status.error = q27_to_e4(st.err_q27);
@@ -542,6 +768,8 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
     }
     c->counter = counter;
     c->started = 1u;
+    if (c->log_quiet != 0u)
+        log_flush(c);
     return mode < 0 ? mode : (int)st.mode;
 }
 

@@ -5,7 +5,7 @@ One cycle k (SYNC counter c_k, previous c_{k-1}; 0 before the first):
 
     [states echoing c_{k-1}, heartbeats, EMCY, extra frames (teacher, commands)]  -> bus
     SYNC(c_k)                                                                      -> bus
-    <- NMT, SERVO_CMD(c_k) x22, [EMCY], [HB], CTRL_DIAG(c_k), CTRL_STATUS(c_k)    (the controller's tick)
+    <- NMT, SERVO_CMD(c_k) x22, [EMCY], [HB], [CTRL_DIAG_CMD(c_k)], CTRL_DIAG(c_k), CTRL_STATUS(c_k)    (the controller's tick)
     drives latch the targets of c_k; physics steps one tick; states echo c_k ...
 
 What PX4/ArduPilot users learned the hard way (DESIGN.md) is built in: every timed frame carries a
@@ -109,6 +109,7 @@ class LockstepDriver:
         self.ctrl_heartbeats: list[int] = []
         self.last_status: Optional[dict[str, Any]] = None
         self.last_diag: Optional[dict[str, Any]] = None
+        self.last_cmd_diag: Optional[dict[str, Any]] = None   # CTRL_DIAG_CMD: what became of commands
         self._pending: list[can.Message] = []   # frames to send before the next SYNC
         self._sensors: Any = None
         self._ctrl_started = False
@@ -288,6 +289,11 @@ class LockstepDriver:
                     self.stats.duplicate += 1
                 else:
                     diag = v
+            elif d.kind == "ctrl_diag_cmd":
+                if v["counter"] != c:
+                    self.stats.late += 1
+                else:
+                    self.last_cmd_diag = v
             elif d.kind == "emcy" and fid == self._id_emcy_ctrl:
                 emcy.append(v)
                 self.stats.ctrl_emcy += 1

@@ -219,6 +219,8 @@ static void usage(FILE *to)
         "  --watch all|none|LIST    servos whose state frames the watchdog watches (default all)\n"
         "  --watchdog-ticks N       ticks without servo state before the posture is held (default 3)\n"
         "  --heartbeat-ticks N      controller heartbeat period in ticks, 0 = off (default 50)\n"
+        "  --stop-ramp-ticks N      CTRL_CMD stop blends to the home posture over N ticks, 0 = stop\n"
+        "                           where it is (default 100)\n"
         "  --nv-dir DIR             where store/load commands keep learned parameters\n"
         "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
         "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
@@ -392,7 +394,7 @@ static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned m
 static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
-           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -402,6 +404,7 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"joints", required_argument, 0, O_JOINTS}, {"rhythm", required_argument, 0, O_RHYTHM},
         {"layout", required_argument, 0, O_LAYOUT}, {"watch", required_argument, 0, O_WATCH},
         {"watchdog-ticks", required_argument, 0, O_WDT},
+        {"stop-ramp-ticks", required_argument, 0, O_STOP_RAMP},
         {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
         {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
         {"heading-reflex", required_argument, 0, O_HEADING},
@@ -486,6 +489,10 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         case O_WDT:
             if (parse_long("--watchdog-ticks", optarg, 1, 1000, &v) < 0) return -1;
             o->cfg.watchdog_ticks = (uint16_t)v;
+            break;
+        case O_STOP_RAMP:
+            if (parse_long("--stop-ramp-ticks", optarg, 0, 1000, &v) < 0) return -1;
+            o->cfg.stop_ramp_ticks = (uint16_t)v;
             break;
         case O_HB:
             if (parse_long("--heartbeat-ticks", optarg, 0, 65535, &v) < 0) return -1;
@@ -727,13 +734,16 @@ int main(int argc, char **argv)
         say("info", "stopped by %s", g_stop == SIGINT ? "SIGINT" : "SIGTERM");
     say("info",
         "summary: ticks=%ld rx=%lu malformed=%lu lost=%lu duplicate=%lu foreign=%lu emcy_rx=%lu "
-        "tx_errors=%lu watchdog_trips=%lu commands=%lu commands_failed=%lu overruns=%llu "
+        "tx_errors=%lu watchdog_trips=%lu commands=%lu commands_failed=%lu refused_state=%lu "
+        "refused_unlearned=%lu refused_stale=%lu refused_arg=%lu refused_queue=%lu overruns=%llu "
         "max_late_us=%lld wire_errors=%lu own_dropped=%lu",
         rs.ticks, (unsigned long)ctrl.n.rx_frames, (unsigned long)ctrl.n.rx_malformed,
         (unsigned long)ctrl.n.rx_lost, (unsigned long)ctrl.n.rx_duplicate,
         (unsigned long)ctrl.n.rx_foreign, (unsigned long)ctrl.n.emcy_rx,
         (unsigned long)ctrl.n.tx_errors, (unsigned long)ctrl.n.watchdog_trips,
         (unsigned long)ctrl.n.commands, (unsigned long)ctrl.n.commands_failed,
+        (unsigned long)ctrl.n.refused[0], (unsigned long)ctrl.n.refused[1], (unsigned long)ctrl.n.refused[2],
+        (unsigned long)ctrl.n.refused[3], (unsigned long)ctrl.n.refused[4],
         (unsigned long long)rs.overruns, (long long)(rs.max_late_ns / 1000),
         (unsigned long)host.bus.wire_errors, (unsigned long)host.bus.own_dropped);
     host_bus_close(&host.bus);
