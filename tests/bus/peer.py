@@ -22,12 +22,13 @@ N_SERVOS = 22
 ID_SYNC = 0x080
 ID_STATUS = 0x1A0
 ID_DIAG = 0x2A0
+ID_DIAG_CMD = 0x3A0
 ID_CMD = 0x220
 ID_TEACH = 0x320
 ID_HB_CTRL = 0x720
 ID_EMCY_CTRL = 0x0A0
 ID_NMT = 0x000
-FW_IDS = {ID_STATUS, ID_DIAG, ID_HB_CTRL, ID_EMCY_CTRL, ID_NMT} | {0x200 + n for n in range(1, N_SERVOS + 1)}
+FW_IDS = {ID_STATUS, ID_DIAG, ID_DIAG_CMD, ID_HB_CTRL, ID_EMCY_CTRL, ID_NMT} | {0x200 + n for n in range(1, N_SERVOS + 1)}
 JOINTS = ["hj1", "hj2", "raj1", "raj2", "raj3", "raj4", "laj1", "laj2", "laj3", "laj4",
           "rlj1", "rlj2", "rlj3", "rlj4", "rlj5", "rlj6", "llj1", "llj2", "llj3", "llj4", "llj5", "llj6"]
 
@@ -59,6 +60,7 @@ class Tick:
     diag: bytes | None
     emcy: list[bytes]
     order: list[int]              # ids in arrival order
+    diag_cmd: bytes | None = None  # CTRL_DIAG_CMD, when the tick sent one
 
 
 def teach_frames(counter: int, sample: dict[str, int]) -> list[can.Message]:
@@ -162,7 +164,7 @@ class Peer:
                     next_retry = time.monotonic() + retry
                 continue
             fid, d = m.arbitration_id, bytes(m.data)
-            if fid in (ID_STATUS, ID_DIAG) and len(d) == 8 and d[7] != counter:
+            if fid in (ID_STATUS, ID_DIAG, ID_DIAG_CMD) and len(d) == 8 and d[7] != counter:
                 continue  # the answer to an older SYNC
             if 0x201 <= fid <= 0x216 and len(d) == 4 and d[3] != counter:
                 continue
@@ -174,6 +176,8 @@ class Peer:
                 t.target_counters.add(d[3])
             elif fid == ID_DIAG:
                 t.diag = d
+            elif fid == ID_DIAG_CMD:
+                t.diag_cmd = d
             elif fid == ID_EMCY_CTRL:
                 t.emcy.append(d)
             elif fid == ID_HB_CTRL:

@@ -23,7 +23,7 @@ from tests.bus.peer import Peer, i16, msg, sine_teacher
 
 ID_GYRO = 0x197
 NODE_RLJ1, NODE_LLJ1 = 11, 17
-CMD_LEARN, CMD_HOLD, CMD_RESUME = 1, 7, 6
+CMD_LEARN, CMD_STOP, CMD_RESUME = 1, 2, 6
 DT = 0.02
 PITCH = {"rlj3": (3000, 2000), "rlj4": (-6000, 3000), "rlj5": (2000, 1500),
          "llj3": (3000, -2000), "llj4": (-6000, -3000), "llj5": (2000, -1500)}
@@ -90,21 +90,19 @@ def bus_round(x_e4: float) -> int:
 
 
 def expected_lj1(n: int, params: HeadingParams, gyro: GyroScript, commands: dict[int, list[tuple[int, int]]],
-                 base: Callable[[int], tuple[float, float]]) -> tuple[list[tuple[float, float]], list[bool]]:
+                 base: Callable[[int], tuple[float, float]],
+                 held: frozenset[int] = frozenset()) -> tuple[list[tuple[float, float]], list[bool]]:
     """Per tick: the (rlj1, llj1) targets in 1e-4 rad (unrounded) and whether the reflex integrated.
-    The tick's commands come first (learn resets, hold freezes), as in ctrl_app.h."""
+    The tick's commands come first (learn resets), as in ctrl_app.h; in the `held` ticks (the
+    watchdog's hold) it is frozen."""
     model = HeadingReflex(params, DT)
-    held, out, integrated = False, [], []
+    out, integrated = [], []
     last = (0.0, 0.0)
     for k in range(1, n + 1):
         for cmd, _ in commands.get(k, []):
             if cmd == CMD_LEARN:
                 model.reset()
-            elif cmd == CMD_HOLD:
-                held = True
-            elif cmd == CMD_RESUME:
-                held = False
-        if held:
+        if k in held:
             out.append(last)
             integrated.append(False)
             continue
@@ -121,9 +119,14 @@ def test_constant_yaw_rate_stale_learn_hold() -> None:
     n = 200
     # +0.05 rad/s, then -0.4 rad/s from tick 150 (turned right: the left foot turns out)
     gyro = GyroScript(lambda k: 50 if k < 150 else -400, missing={31, 95}, wrong_echo={30, 96})
-    commands = {80: [(CMD_LEARN, 0)], 120: [(CMD_HOLD, 0)], 140: [(CMD_RESUME, 0)]}
-    peer, err = run(n, "--learn", "--heading-reflex", OPTION, teacher=TEACHER, commands=commands, extra=gyro)
-    want, integrated = expected_lj1(n, quantised(OPTION), gyro, commands, lambda k: (0.0, 0.0))
+    # learn restarts from idle only (firmware/app/README.md): stop at 79 (no ramp: the CPG idles,
+    # the posture and the reflex carry on), learn at 80. The servo states stop from 118: the
+    # watchdog (3 ticks) holds the posture from 120; they are back at 140 with the resume.
+    commands = {79: [(CMD_STOP, 0)], 80: [(CMD_LEARN, 0)], 140: [(CMD_RESUME, 0)]}
+    peer, err = run(n, "--learn", "--stop-ramp-ticks", "0", "--heading-reflex", OPTION, teacher=TEACHER,
+                    commands=commands, extra=gyro, states=lambda k: not 118 <= k < 140)
+    want, integrated = expected_lj1(n, quantised(OPTION), gyro, commands, lambda k: (0.0, 0.0),
+                                    held=frozenset(range(120, 140)))
     ties = 0
     for k, (t, (wr, wl)) in enumerate(zip(peer.ticks, want), start=1):
         got = (t.targets[NODE_RLJ1], t.targets[NODE_LLJ1])
@@ -146,19 +149,20 @@ def test_constant_yaw_rate_stale_learn_hold() -> None:
     assert t[29].targets[NODE_RLJ1] != t[28].targets[NODE_RLJ1]
     # learn resets: the first tick after it is one 0.05 rad/s step from zero heading
     assert t[80].targets[NODE_RLJ1] == bus_round(-1e4 * (0.5 * 0.05 * DT + 0.5 * 0.05 * DT * DT)) == -5
-    # hold freezes (targets as they were, hold bit set), resume continues from the held state
+    # a hold freezes it (targets as they were, hold bit set), resume continues from the held state
     for k in range(120, 140):
         assert t[k].targets[NODE_RLJ1] == t[119].targets[NODE_RLJ1] and t[k].control[NODE_RLJ1] & 0x02
     assert t[140].targets[NODE_RLJ1] < t[119].targets[NODE_RLJ1]
     # turned right at the end: the left foot turns out to the limit u_max, the right is home
     assert t[200].targets[NODE_LLJ1] == -1000 and t[200].targets[NODE_RLJ1] == 0
-    # a gyro sample that missed its tick counts as lost (CTRL_DIAG), like a servo state
-    assert int.from_bytes(t[200].diag[2:4], "little") == 4
+    # a gyro sample that missed its tick counts as lost (CTRL_DIAG), like a servo state (22 of
+    # them in ticks 118..139)
+    assert int.from_bytes(t[200].diag[2:4], "little") == 4 + 22 * 22
     assert [k for k in range(1, n + 1) if not integrated[k - 1] and not 120 <= k < 140] == [30, 31, 95, 96]
     # the joints the reflex does not touch are unaffected: the CPG's pitch joints follow the teacher
     for k in (1, 100, 200):
         assert t[k].targets[13] == TEACHER(k)["rlj3"]
-    assert ": error:" not in err
+    assert [ln for ln in err.splitlines() if ": error:" in ln and "watchdog:" not in ln] == []
     # and is reported on the 1st, 10th, 100th ... stale tick of a walk (visible, bounded under a
     # flood; learn starts a new walk)
     assert [ln.split(": heading reflex: ")[1] for ln in err.splitlines() if "no fresh IMU_GYRO" in ln] == [

@@ -248,19 +248,11 @@ def test_lockstep_determinism_two_runs_identical_logs() -> None:
         assert s1[k] == s2[k]
 
 
-def test_store_and_load_parameters(tmp_path: Any) -> None:
-    peer, summ, err, rc = run_scenario(40, "--learn", "--nv-dir", str(tmp_path), teacher=TEACHER,
-                                       commands={30: [(4, 1)]})
-    assert rc == 0, err
-    blob = tmp_path / "cpg_params_1.bin"
-    assert blob.exists() and blob.stat().st_size > 100 and summ["commands_failed"] == 0
-    assert not list(tmp_path.glob("*.tmp"))
-    peer2, summ2, err2, rc2 = run_scenario(5, "--load", "1", "--nv-dir", str(tmp_path))
-    assert rc2 == 0, err2
-    assert all((t.status[0] & 7) == 3 for t in peer2.ticks)  # free-running the loaded pattern
-    # a missing slot: the command fails, is counted, and the controller goes on
-    peer3, summ3, err3, rc3 = run_scenario(5, "--nv-dir", str(tmp_path), commands={2: [(5, 2)]})
-    assert rc3 == 0 and summ3["commands_failed"] == 1 and "cannot open" in err3
+def test_load_of_a_missing_slot_fails_is_counted_and_the_controller_goes_on(tmp_path: Any) -> None:
+    # (store after learning and load back: tests/bus/test_commands.py, which learns to the end)
+    peer, summ, err, rc = run_scenario(5, "--nv-dir", str(tmp_path), commands={2: [(5, 2)]})
+    assert rc == 0 and summ["commands_failed"] == 1 and "cannot open" in err
+    assert all((t.status[0] & 7) == 0 for t in peer.ticks) and not list(tmp_path.iterdir())
 
 
 def test_realtime_sync_producer_watchdog_and_sigterm() -> None:
@@ -394,18 +386,20 @@ def test_repeated_sync_same_answer_and_skipped_sync_counted() -> None:
 
 
 def test_sanitized_binary_garbage_watchdog_and_commands(tmp_path: Any) -> None:
-    """The whole host program built with ASan+UBSan: garbage, a watchdog trip, store and an
-    unknown slot; no sanitizer report, same answers as the normal build."""
+    """The whole host program built with ASan+UBSan: garbage, a watchdog trip, an unknown slot,
+    a refused store, a resume; no sanitizer report, same answers as the normal build."""
     exe = build_sanitized()
     inject, sent = garbage_injector(7)
     kw: dict[str, Any] = dict(teacher=TEACHER, extra=inject, states=lambda k: not (45 <= k < 50),
-                              commands={30: [(4, 0)], 35: [(5, 3)], 55: [(6, 0)]})
-    peer, summ, err, rc = run_scenario(70, "--learn", "--nv-dir", str(tmp_path), binary=exe, **kw)
+                              commands={3: [(5, 3)], 5: [(1, 0)], 30: [(4, 0)], 55: [(6, 0)]})
+    peer, summ, err, rc = run_scenario(70, "--nv-dir", str(tmp_path), binary=exe, **kw)
     assert rc == 0, err
     assert "runtime error" not in err and "Sanitizer" not in err
     assert summ["malformed"] == sent[0] and summ["watchdog_trips"] == 1 and summ["commands_failed"] == 1
+    assert summ["refused_unlearned"] == 1 and summ["commands"] == 4  # store while learning: refused
+    assert not (peer.ticks[55 - 1].status[0] & 0x80)                  # the states were back: resumed
     inject2, _ = garbage_injector(7)
     kw["extra"] = inject2
-    ref, _, err2, rc2 = run_scenario(70, "--learn", "--nv-dir", str(tmp_path), **kw)
+    ref, _, err2, rc2 = run_scenario(70, "--nv-dir", str(tmp_path), **kw)
     assert rc2 == 0, err2
     assert [t.targets for t in peer.ticks] == [t.targets for t in ref.ticks]
