@@ -87,3 +87,24 @@ def test_transmitted_targets_follow_the_teacher_while_learning(built: dict[str, 
             checked += 1
     assert checked > 100
     assert modes[-1] == golden.MODE_FREE
+
+
+def test_the_refused_commands_of_the_recording_are_answered(built: dict[str, Path]) -> None:
+    """The recording sends STORE at learn/3 and HOLD at learn/2 while the CPG learns: the command
+    policy refuses both (nothing learned; the gait runs). Decoded with cantools: each tick carries
+    the EMCY answer 0xFF00 | reason with the command as info, and CTRL_DIAG_CMD counts it; the
+    FREE_RUN after the CPG locked is accepted."""
+    db = cantools.database.load_file(str(DBC))
+    ticks, learn, groups = read_tx_trace(VEC / "host_trace_app_6j.bin")
+    want = {learn // 3: (4, 0xFF02, "refused_unlearned"), learn // 2: (7, 0xFF01, "refused_state")}
+    for k, (cmd, code, reason) in want.items():
+        by_id = {fid: data for fid, data in groups[k + 1]}   # group 0 is the boot-up
+        emcy = db.decode_message(0x0A0, by_id[0x0A0])
+        assert (emcy["error_code"], emcy["info"]) == (code, cmd)
+        d = db.decode_message(0x3A0, by_id[0x3A0], decode_choices=False)
+        assert d["last_command"] == cmd and d[reason] == 1
+    free = {fid: data for fid, data in groups[learn + 1]}
+    d = db.decode_message(0x3A0, free[0x3A0], decode_choices=False)
+    assert (d["last_command"], d["last_result"]) == (3, 0) and 0x0A0 not in free
+    emcy_ticks = [k for k, g in enumerate(groups[1:]) if any(fid == 0x0A0 for fid, _ in g)]
+    assert emcy_ticks == sorted(want)

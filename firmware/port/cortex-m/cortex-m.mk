@@ -227,7 +227,8 @@ $(CM_HOSTOUT)/double_%j: $(CM_DIR)/bench/double_runner.c $(CM_DIR)/bench/cpg_dou
 	@mv $@.tmp $@
 
 # ---- application-level golden run: recorded CAN frames through firmware/app (golden/app_golden.h)
-CM_APP_LEARN ?= 800
+# the CPG locks onto the recorded teacher at tick 1264: free_run must come after that
+CM_APP_LEARN ?= 1300
 CM_APP_FREE  ?= 200
 CM_HOST_APP_SRCS := $(addprefix $(CM_CORE)/,$(CORE_SRCS)) $(addprefix $(CM_PROTO)/,$(PROTO_SRCS)) \
                     $(addprefix $(CM_APP)/,$(APP_SRCS))

@@ -5,7 +5,9 @@
  * Recording (host only, golden/app_record.c): the application runs in lockstep against a scripted
  * bus - per tick the teacher's sample frames (CTRL_TEACH), the servo states of the six driven
  * joints (each servo reports the position it was last commanded: a perfect servo), IMU and foot
- * frames, then SYNC; a LEARN command before the first tick and FREE_RUN when the teacher stops.
+ * frames, then SYNC; a LEARN command before the first tick, FREE_RUN when the teacher stops (the
+ * CPG has locked by then: the command policy accepts free_run only from locked), and a STORE and a
+ * HOLD while learning, which the policy refuses (answered by EMCY, counted in CTRL_DIAG_CMD).
  * Every frame it received is written out as a C array (the recorded input), every frame it sent
  * as a trace. Replay (golden/app_runner.c, host and Cortex-M): the recorded frames go through the
  * CAN receive ring (board/cm_can.c, the receive interrupt's side), the main loop hands them to

@@ -116,11 +116,16 @@ static int record(unsigned learn, unsigned free_ticks)
     bad |= flush_tx();
     for (unsigned k = 0; k < learn + free_ticks; k++) {
         const uint8_t next = proto_sync_next(prev);
-        if (k == 0u || k == learn) {
+        /* LEARN first, FREE_RUN when the teacher stops (the CPG is locked by then), and two
+         * commands the policy refuses while learning (store: nothing learned; hold: the gait
+         * runs), so the replay covers the refusal's EMCY and CTRL_DIAG_CMD too */
+        const uint8_t cmd = k == 0u ? PROTO_CMD_LEARN : k == learn ? PROTO_CMD_FREE_RUN
+                            : k == learn / 3u ? PROTO_CMD_STORE : k == learn / 2u ? PROTO_CMD_HOLD : 0u;
+        if (cmd != 0u) {
             memset(&m, 0, sizeof m);
             m.kind = PROTO_MSG_CTRL_CMD;
             m.node = PROTO_NODE_CTRL;
-            m.u.cmd.command = (uint8_t)(k == 0u ? PROTO_CMD_LEARN : PROTO_CMD_FREE_RUN);
+            m.u.cmd.command = cmd;
             m.u.cmd.counter = prev;
             if (deliver(&m, k, &bad) != 0) {
                 return -1;
