@@ -9,6 +9,7 @@ candump -L log stamped with simulated time (so two runs give the same log), and 
   python -m hil run --scenario play --seconds 10      # the example gait, played through the controller
   python -m hil run --scenario learn --seconds 100    # stream it, learn it, store, free-run
   python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 20   # walk from stored parameters
+  python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 14 --command 300:stop   # and stop
   python -m hil run --sim simspark --scenario play   # the same against a running rcssserver3d (pose estimated)
 
 Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input.
@@ -25,6 +26,26 @@ import can
 from hil.firmware import FW_BIN, FirmwareError
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
+
+
+def _commands(specs: list[str]) -> dict[int, list[tuple[int, int]]]:
+    """--command TICK:NAME[:ARG] -> tick -> [(command, arg)]; ValueError (one line) when malformed."""
+    from sim.bus.protocol import Protocol
+    proto = Protocol()
+    out: dict[int, list[tuple[int, int]]] = {}
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) not in (2, 3) or not parts[0].isdigit() or int(parts[0]) < 1:
+            raise ValueError(f"--command {spec!r}: expected TICK:NAME[:ARG] with TICK >= 1")
+        arg = parts[2] if len(parts) == 3 else "0"
+        if not arg.isdigit() or int(arg) > 255:
+            raise ValueError(f"--command {spec!r}: ARG must be 0..255")
+        try:
+            code = proto.command_code(parts[1])
+        except ValueError as e:
+            raise ValueError(f"--command {spec!r}: {e}") from None
+        out.setdefault(int(parts[0]), []).append((code, int(arg)))
+    return out
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -81,6 +102,10 @@ def _parser() -> argparse.ArgumentParser:
                    help="fault injection: signal the firmware process just before tick K")
     r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
                    help="with --kill-firmware-at-tick: KILL (the process dies) or STOP (alive but silent)")
+    r.add_argument("--command", action="append", default=[], metavar="TICK:NAME[:ARG]",
+                   help="send CTRL_CMD NAME (learn, stop, free_run, store, load, resume, hold) with ARG "
+                        "(default 0) just before SYNC TICK, as an operator or a forged frame would (lockstep; "
+                        "repeatable; the controller checks it against its state: firmware/app/README.md)")
     from hil import demo   # learn over the HIL, hand over, walk 25 m on the CPG (hil/demo.py)
     d = sub.add_parser("demo", help="learn a teacher over the HIL, hand over to the CPG, walk 25 m",
                        description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -106,6 +131,21 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(a, name) > 0:
             print(f"hil: error: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
             return 2
+    try:
+        commands = _commands(a.command)
+    except ValueError as e:
+        print(f"hil: error: {e}", file=sys.stderr)
+        return 2
+    if commands and a.realtime:
+        print("hil: error: --command needs lockstep (the commands go out before a given SYNC)", file=sys.stderr)
+        return 2
+    extra = None
+    if commands:
+        from sim.bus.protocol import Protocol
+        proto = Protocol()
+
+        def extra(k: int, echo: int, t: float) -> list:
+            return [proto.encode("CTRL_CMD", {"command": c, "arg": g, "counter": echo}) for c, g in commands.get(k, [])]
     cfg = RunConfig(scenario=a.scenario, seconds=a.seconds, bus=a.bus, port=a.port, group=a.group,
                     teacher=a.teacher, out=a.out or Path("out/hil") / a.scenario, nv_dir=a.nv_dir,
                     store_slot=None if a.store < 0 else a.store, load_slot=a.load, settle_s=a.settle,
@@ -115,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
                     external_controller=a.external_controller,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
                     sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
-                    server_timeout_s=a.server_timeout)
+                    server_timeout_s=a.server_timeout, extra=extra)
     try:
         res = run_hil(cfg)
     except FirmwareError as e:

@@ -93,7 +93,7 @@ void ctrl_default_config(ctrl_config_t *cfg)
     cfg->watch_mask = (1u << PROTO_N_SERVOS) - 1u;
     cfg->watchdog_ticks = 3u;
     cfg->heartbeat_ticks = 50u;
-    cfg->stop_ramp_ticks = 100u; /* 2 s: measured on the simulated NAO (firmware/app/README.md) */
+    cfg->stop_ramp_ticks = 250u; /* 5 s: measured on the simulated NAO (firmware/app/README.md) */
 }
 
 static int check_config(const ctrl_config_t *cfg)

@@ -179,7 +179,7 @@ typedef struct {
 
 /* Defaults: two-layer CPG on the six pitch joints (rlj3 rlj4 rlj5 llj3 llj4 llj5, rhythm from
  * rlj3), 20 ms tick, all 22 servos watched, watchdog 3 ticks, heartbeat every 50 ticks, home 0,
- * stop ramp 100 ticks (2 s), heading reflex off. */
+ * stop ramp 250 ticks (5 s), heading reflex off. */
 void ctrl_default_config(ctrl_config_t *cfg);
 /* Validates cfg, initialises c (IDLE, posture = home). port must outlive c. */
 int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port);

@@ -38,7 +38,7 @@ COUNT[RESULT["failed"]] = "failed"
 WORD = {"accepted": "accepted", "state": "refused_state", "unlearned": "refused_unlearned", "stale": "refused_stale"}
 EMCY_ANSWER = 0xFF00
 SPACING = 6        # ticks between test commands: more than the 100 ms (5 tick) EMCY inhibit time
-RAMP = 100         # ctrl_default_config's stop_ramp_ticks
+RAMP = 250         # ctrl_default_config's stop_ramp_ticks
 TEACHER = sine_teacher({"rlj3": (3000, 2000), "rlj4": (-6000, 3000), "rlj5": (2000, 1500),
                         "llj3": (3000, -2000), "llj4": (-6000, -3000), "llj5": (2000, -1500)}, 13.0)
 

@@ -220,7 +220,7 @@ static void usage(FILE *to)
         "  --watchdog-ticks N       ticks without servo state before the posture is held (default 3)\n"
         "  --heartbeat-ticks N      controller heartbeat period in ticks, 0 = off (default 50)\n"
         "  --stop-ramp-ticks N      CTRL_CMD stop blends to the home posture over N ticks, 0 = stop\n"
-        "                           where it is (default 100)\n"
+        "                           where it is (default 250)\n"
         "  --nv-dir DIR             where store/load commands keep learned parameters\n"
         "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
         "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
