@@ -4,7 +4,8 @@ the host (issue 6, item 2, with sensor frames).
 
 The recording is a host run (golden/app_record.c): the application in lockstep against a scripted
 bus - teacher frames, the six driven servos' states (each reporting its last commanded position),
-IMU and foot frames, SYNC - with LEARN before the first tick and FREE_RUN after 800. The replay
+IMU and foot frames, SYNC - with LEARN before the first tick, FREE_RUN after the CPG locked
+(cortex-m.mk: CM_APP_LEARN), and a store and a hold the command policy refuses. The replay
 feeds those frames through the Cortex-M CAN receive ring and collects the transmit ring.
 Independent of any C code, the transmitted frames are decoded here with cantools from the DBC
 (firmware/proto/cpgwalk.dbc): while the CPG learns, each driven servo's target is the teacher
@@ -49,7 +50,8 @@ def test_app_replay_is_bit_identical_to_the_host(built: dict[str, Path], target:
     assert r.returncode == 0, r.stdout
     assert "golden: matches the host run" in r.stdout
     log = cross.log_values(r.stdout)
-    assert log["syncs"] == "1000" and log["rx_dropped"] == "0" and log["rx_malformed"] == "0" and log["tx_errors"] == "0"
+    ticks, _, _ = read_tx_trace(VEC / "host_trace_app_6j.bin")
+    assert int(log["syncs"]) == ticks and log["rx_dropped"] == "0" and log["rx_malformed"] == "0" and log["tx_errors"] == "0"
     host = (VEC / "host_trace_app_6j.bin").read_bytes()
     assert (tmp_path / "golden_trace.bin").read_bytes() == host
 
