@@ -4,7 +4,8 @@ the host (issue 6, item 2, with sensor frames).
 
 The recording is a host run (golden/app_record.c): the application in lockstep against a scripted
 bus - teacher frames, the six driven servos' states (each reporting its last commanded position),
-IMU and foot frames, SYNC - with LEARN before the first tick and FREE_RUN after 800. The replay
+IMU and foot frames, SYNC - with LEARN before the first tick, FREE_RUN after the CPG locked
+(cortex-m.mk: CM_APP_LEARN), and a store and a hold the command policy refuses. The replay
 feeds those frames through the Cortex-M CAN receive ring and collects the transmit ring.
 Independent of any C code, the transmitted frames are decoded here with cantools from the DBC
 (firmware/proto/cpgwalk.dbc): while the CPG learns, each driven servo's target is the teacher
@@ -49,7 +50,8 @@ def test_app_replay_is_bit_identical_to_the_host(built: dict[str, Path], target:
     assert r.returncode == 0, r.stdout
     assert "golden: matches the host run" in r.stdout
     log = cross.log_values(r.stdout)
-    assert log["syncs"] == "1000" and log["rx_dropped"] == "0" and log["rx_malformed"] == "0" and log["tx_errors"] == "0"
+    ticks, _, _ = read_tx_trace(VEC / "host_trace_app_6j.bin")
+    assert int(log["syncs"]) == ticks and log["rx_dropped"] == "0" and log["rx_malformed"] == "0" and log["tx_errors"] == "0"
     host = (VEC / "host_trace_app_6j.bin").read_bytes()
     assert (tmp_path / "golden_trace.bin").read_bytes() == host
 
@@ -87,3 +89,24 @@ def test_transmitted_targets_follow_the_teacher_while_learning(built: dict[str, 
             checked += 1
     assert checked > 100
     assert modes[-1] == golden.MODE_FREE
+
+
+def test_the_refused_commands_of_the_recording_are_answered(built: dict[str, Path]) -> None:
+    """The recording sends STORE at learn/3 and HOLD at learn/2 while the CPG learns: the command
+    policy refuses both (nothing learned; the gait runs). Decoded with cantools: each tick carries
+    the EMCY answer 0xFF00 | reason with the command as info, and CTRL_DIAG_CMD counts it; the
+    FREE_RUN after the CPG locked is accepted."""
+    db = cantools.database.load_file(str(DBC))
+    ticks, learn, groups = read_tx_trace(VEC / "host_trace_app_6j.bin")
+    want = {learn // 3: (4, 0xFF02, "refused_unlearned"), learn // 2: (7, 0xFF01, "refused_state")}
+    for k, (cmd, code, reason) in want.items():
+        by_id = {fid: data for fid, data in groups[k + 1]}   # group 0 is the boot-up
+        emcy = db.decode_message(0x0A0, by_id[0x0A0])
+        assert (emcy["error_code"], emcy["info"]) == (code, cmd)
+        d = db.decode_message(0x3A0, by_id[0x3A0], decode_choices=False)
+        assert d["last_command"] == cmd and d[reason] == 1
+    free = {fid: data for fid, data in groups[learn + 1]}
+    d = db.decode_message(0x3A0, free[0x3A0], decode_choices=False)
+    assert (d["last_command"], d["last_result"]) == (3, 0) and 0x0A0 not in free
+    emcy_ticks = [k for k, g in enumerate(groups[1:]) if any(fid == 0x0A0 for fid, _ in g)]
+    assert emcy_ticks == sorted(want)
