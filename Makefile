@@ -3,7 +3,7 @@ TARGET ?= host
 PY     := .venv/bin/python
 BOOT   := bash .ci/bootstrap.sh
 
-.PHONY: all setup firmware test bench demo clean hil
+.PHONY: all setup firmware test test-server bench demo clean hil
 all: firmware
 
 setup:
@@ -15,6 +15,12 @@ firmware: setup
 test: setup
 	$(MAKE) -C firmware TARGET=host
 	$(PY) -m pytest tests
+
+# the tests against an installed rcssserver3d (CPGWALK_RCSSSERVER3D=prefix, or on PATH): each launches its
+# own server in a private network namespace (python -m sim.simspark.server); they skip when it is not found
+test-server: setup
+	$(MAKE) -C firmware TARGET=host
+	$(PY) -m pytest tests/simspark -m server -v
 
 bench: setup
 	$(MAKE) -C firmware TARGET=host
