@@ -77,6 +77,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="--sim simspark: the server's timing (default auto: probed after start-up)")
     r.add_argument("--server-timeout", type=float, default=2.0,
                    help="--sim simspark: no message from the server for this long ends the run, s (default 2)")
+    add_server_arguments(r)
+    r.add_argument("--blend", type=float, default=None, metavar="S",
+                   help="play/learn: settle standing and blend into the teacher over S s (default: the teacher's "
+                        "ramp with --sim simspark, where its first posture can tip the robot over; 0 with ode: "
+                        "settle in the teacher's first posture)")
     r.add_argument("--kill-firmware-at-tick", type=int, metavar="K",
                    help="fault injection: signal the firmware process just before tick K")
     r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
@@ -91,8 +96,52 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def add_server_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of a run on rcssserver3d shared by run and demo (--sim simspark)."""
+    p.add_argument("--monitor-port", type=int, default=3200,
+                   help="--sim simspark: the server's monitor port, for its ground truth of the torso pose, PlayOn "
+                        "and placing the robot (default 3200)")
+    p.add_argument("--no-monitor", action="store_true",
+                   help="--sim simspark: no monitor: the robot is beamed (before kick-off, where the referee moves it "
+                        "out of the other half) and measured by the pose estimate alone")
+    p.add_argument("--start", type=_start_pose, default=None, metavar="X,Y,HEADING",
+                   help="--sim simspark: field position (m) and heading (deg from field +x) of the start; default: "
+                        "the lane start, a 25 m straight centred on the 30 m x 20 m field at that heading")
+    p.add_argument("--launch-server", action="store_true",
+                   help="--sim simspark: start an installed rcssserver3d for every run (CPGWALK_RCSSSERVER3D or on "
+                        "PATH; sync mode, unpaced), all in a private network namespace (sim.simspark.server)")
+
+
+def _start_pose(text: str) -> tuple[float, float, float]:
+    import math
+    parts = text.split(",")
+    try:
+        vals = tuple(float(v) for v in parts)
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise argparse.ArgumentTypeError(f"expected X,Y,HEADING (three numbers, m, m, deg), got {text!r}")
+    x, y, h = vals
+    if abs(x) > 15 or abs(y) > 10:
+        raise argparse.ArgumentTypeError(f"({x:g}, {y:g}) is off the 30 m x 20 m field")
+    return vals  # type: ignore[return-value]
+
+
+def enter_server_namespace(a: argparse.Namespace, argv: list[str] | None) -> None:
+    """--launch-server: run in a private network namespace (re-executes this command under unshare)."""
+    if getattr(a, "sim", "ode") == "simspark" and getattr(a, "launch_server", False):
+        from sim.simspark.server import find_install, reexec_in_private_network
+        find_install()        # a one-line error before anything else when there is none
+        reexec_in_private_network("hil", list(argv) if argv is not None else sys.argv[1:])
+
+
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
+    try:
+        enter_server_namespace(a, argv)
+    except RuntimeError as e:
+        print(f"hil: error: {e}", file=sys.stderr)
+        return 2
     if a.cmd in ("demo", "acceptance"):
         from hil import demo
         return demo.main(a, acceptance=a.cmd == "acceptance")
@@ -115,7 +164,8 @@ def main(argv: list[str] | None = None) -> int:
                     external_controller=a.external_controller,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
                     sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
-                    server_timeout_s=a.server_timeout)
+                    server_timeout_s=a.server_timeout, server_monitor_port=None if a.no_monitor else a.monitor_port,
+                    server_start=a.start, server_launch=a.launch_server, blend_in_s=a.blend)
     try:
         res = run_hil(cfg)
     except FirmwareError as e:

@@ -99,12 +99,8 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
     L.append(f"hil: bus load {s['bus_load_pct_measured']:.1f} % of 1 Mbit/s measured on the log (worst-case stuffing)"
              + (f"; {dbc:.1f} % from the DBC ({s.get('teach_banks', 0)} teacher banks)" if dbc is not None else "")
              + (f"; {s['bus_overrun_cycles']} cycles overran the tick" if s['bus_overrun_cycles'] else ""))
-    if s.get("pose") == "estimated":
-        L.append(f"hil: server {s.get('server')}: {s.get('server_mode')} mode, {s.get('server_messages')} messages, "
-                 f"{s.get('server_dropped')} dropped, {s.get('server_time_gaps')} lost cycles, "
-                 f"{s.get('server_bad_messages')} bad, {s.get('server_unknown_predicates')} unknown predicates")
-        L.append(f"hil: robot (estimated from joint angles, foot forces, gyro and accelerometer: leg odometry; "
-                 f"the server gives no ground truth) {r.line()}")
+    if s.get("sim") == "simspark":
+        L.extend(server_lines(s, r))
     else:
         L.append(f"hil: robot {r.line()}")
     st = s.get("ctrl_status")
@@ -115,4 +111,28 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
         L.append(f"hil: {e}")
     if s.get("error"):
         L.append(f"hil: error: {s['error']}")
+    return L
+
+
+def server_lines(s: dict[str, Any], r: Any) -> list[str]:
+    """A run on rcssserver3d: the server's figures, then the truth (monitor port) beside the estimate."""
+    L = [f"hil: server {s.get('server')}: {s.get('server_mode')} mode, {s.get('server_messages')} messages, "
+         f"{s.get('server_cycles')} cycles, {s.get('server_dropped')} dropped, {s.get('server_time_gaps')} lost "
+         f"cycles, {s.get('server_bad_messages')} bad, {s.get('server_unknown_predicates')} unknown predicates"]
+    est, err = s.get("estimate"), s.get("estimate_error")
+    if s.get("pose") == "truth":
+        m = s.get("monitor") or {}
+        L.append(f"hil: robot (the server's ground truth, monitor {m.get('server')}, {m.get('frames')} frames) {r.line()}")
+        for mv in (s.get("truth") or {}).get("referee_moves", []):
+            L.append(f"hil: referee move at {mv['t_s']:.2f} s: {mv['jump_m']:.2f} m ({mv['play_mode']}), not counted")
+        if est is not None and err is not None:
+            pct = err.get("distance_pct")
+            L.append(f"hil: pose estimate (leg odometry): distance {est['distance_m']:+.3f} m, lateral "
+                     f"{est['lateral_m']:+.3f} m, heading change {est['heading_change_deg']:+.1f} deg, fell: "
+                     f"{'yes' if est['fell'] else 'no'}; error {err['distance_m']:+.3f} m"
+                     + (f" ({pct:+.1f} %)" if pct is not None else "")
+                     + f", lateral {err['lateral_m']:+.3f} m, heading {err['heading_deg']:+.1f} deg")
+    else:
+        L.append(f"hil: robot (estimated from joint angles, foot forces, gyro and accelerometer: leg odometry; "
+                 f"no monitor, so no ground truth) {r.line()}")
     return L

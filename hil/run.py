@@ -76,6 +76,11 @@ class RunConfig:
     server_port: int = 3100
     server_mode: str = "auto"                 # auto (probe), sync, realtime
     server_timeout_s: float = 2.0             # no message from the server for this long ends the run
+    server_monitor_port: Optional[int] = None  # the server's monitor port: ground truth, PlayOn, placement (None: estimate only)
+    server_start: Optional[tuple[float, float, float]] = None   # field x, y, heading deg (default: the lane start)
+    server_launch: bool = False               # start an installed rcssserver3d for this run (sim.simspark.server)
+    blend_in_s: Optional[float] = None        # play/learn: settle standing, blend into the teacher over this
+    #                                           (None: the teacher's ramp on the server, 0 = settle in its first posture on ode)
 
 
 @dataclasses.dataclass
@@ -115,16 +120,55 @@ SIMS = ("ode", "simspark")
 def _server_world(cfg: RunConfig) -> Any:
     """The running rcssserver3d's NAO with the World API the run uses (sim/simspark/server_world.py).
     Nothing connects before its reset(). Lockstep only: the server's cycle paces the ticks (sync mode:
-    the server waits for our answer; real time: every 20 ms, and SYNC follows the server's cycle)."""
+    the server waits for our answer; real time: every 20 ms, and SYNC follows the server's cycle).
+    With a monitor port the server's own ground truth measures the run and places the robot."""
     from sim.simspark.device import SimSparkDevice
+    from sim.simspark.monitor import MonitorClient
     from sim.simspark.server_world import SimSparkWorld
     if cfg.realtime:
         raise ValueError("--realtime cannot drive the server: its own cycle paces the bus (the bridge sends "
                          "SYNC once per server cycle); run without --realtime")
     if abs(cfg.tick_s - 0.02) > 1e-9:
         raise ValueError(f"the server's cycle is 20 ms; the tick must be 0.02 s, got {cfg.tick_s}")
+    mon = (MonitorClient(cfg.server_host, cfg.server_monitor_port, timeout=cfg.server_timeout_s)
+           if cfg.server_monitor_port is not None else None)
+    fxy = None if cfg.server_start is None else (cfg.server_start[0], cfg.server_start[1])
     return SimSparkWorld(SimSparkDevice(cfg.server_host, cfg.server_port, mode=cfg.server_mode,
-                                        timeout=cfg.server_timeout_s))
+                                        timeout=cfg.server_timeout_s), monitor=mon, field_xy=fxy)
+
+
+class _BlendedTeacher:
+    """The teacher blended in from standing: (1 - a) stand + a teacher(t), a = smoothstep(t / ramp_s)."""
+
+    def __init__(self, src: TeacherSource, stand: dict[str, float], ramp_s: float) -> None:
+        self.src, self.joints, self.ramp_s = src, src.joints, ramp_s
+        self.looped = src.looped
+        self.stand = {j: float(stand.get(j, 0.0)) for j in src.joints}
+
+    def at(self, t: float) -> dict[str, float]:
+        x = min(max(t / self.ramp_s, 0.0), 1.0)
+        a = x * x * (3.0 - 2.0 * x)
+        q = self.src.at(t)
+        return {j: (1.0 - a) * self.stand[j] + a * v for j, v in q.items()}
+
+
+def _blend_s(cfg: RunConfig, teacher: Optional[TeacherSource]) -> float:
+    if cfg.scenario not in ("play", "learn") or teacher is None or cfg.start_posture is not None:
+        return 0.0
+    if cfg.blend_in_s is not None:
+        return max(0.0, cfg.blend_in_s)
+    if cfg.sim != "simspark":
+        return 0.0
+    import json
+    try:   # the ramp the teacher was evaluated with (its open_loop / search metadata), else 1 s
+        meta = teacher.looped.teacher.metadata      # type: ignore[attr-defined]
+        for key in ("open_loop", "search"):
+            v = json.loads(meta.get(key, "{}") or "{}").get("ramp_s")
+            if v:
+                return float(v)
+    except (AttributeError, ValueError):
+        pass
+    return 1.0
 
 
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
@@ -147,21 +191,44 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     out.mkdir(parents=True, exist_ok=True)
     nv_dir = cfg.nv_dir or (out / "nv")
     nv_dir.mkdir(parents=True, exist_ok=True)
+    blend = _blend_s(cfg, teacher)
+    stand: dict[str, float] = {}
+    if blend > 0 and teacher is not None:
+        # settle standing (the teacher's constant columns held, every other joint 0) and blend into
+        # the gait: a gait's first posture need not stand (walk6's tipped the robot back 20 deg on the server)
+        col = teacher.looped.at(np.arange(0.0, float(teacher.looped.teacher.period), cfg.tick_s))  # type: ignore[attr-defined]
+        stand = {j: float(col[0, i]) for i, j in enumerate(teacher.joints) if float(np.ptp(col[:, i])) < 1e-9}
+        teacher = TeacherSource(teacher.looped, teacher.joints)
+        teacher = _BlendedTeacher(teacher, stand, blend)  # type: ignore[assignment]
     scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
                     store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
                     store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
                     tick_s=cfg.tick_s)
 
-    world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
-    proto.check_joint_order(world.joint_names)
-    posture = np.zeros(world.n_joints)
-    if cfg.start_posture is not None:
-        for j, v in cfg.start_posture.items():
-            posture[world.model.joint_index(j)] = v
-    elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
-        for j, v in scen.teacher.at(0.0).items():
-            posture[world.model.joint_index(j)] = v
-    world.reset(heading_deg=cfg.heading_deg, settle_s=cfg.settle_s, targets=posture)
+    launched = None
+    if cfg.sim == "simspark" and cfg.server_launch:
+        from sim.simspark.server import RcssServer, find_install
+        launched = RcssServer(find_install(), agent_port=cfg.server_port,
+                              monitor_port=cfg.server_monitor_port or 3200).start()
+    try:
+        world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
+        proto.check_joint_order(world.joint_names)
+        posture = np.zeros(world.n_joints)
+        if cfg.start_posture is not None:
+            for j, v in cfg.start_posture.items():
+                posture[world.model.joint_index(j)] = v
+        elif blend > 0:                   # settle standing; the teacher blends in from there
+            for j, v in stand.items():
+                posture[world.model.joint_index(j)] = v
+        elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
+            for j, v in scen.teacher.at(0.0).items():
+                posture[world.model.joint_index(j)] = v
+        heading = cfg.server_start[2] if (cfg.sim == "simspark" and cfg.server_start is not None) else cfg.heading_deg
+        world.reset(heading_deg=heading, settle_s=cfg.settle_s, targets=posture)
+    except BaseException:
+        if launched is not None:
+            launched.close()
+        raise
     rec = Recorder()
     world.record(rec)
 
@@ -282,6 +349,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         world.record(None)
         if cfg.sim != "ode":
             world.close()
+        if launched is not None:
+            launched.close()
     log_path = log.commit() if error is None else log.abort()
     wall = time.perf_counter() - wall0
 

@@ -81,6 +81,8 @@ class DevicePlant:
         self.on_frame = on_frame       # called with (device frame, run time) after every step
         self._frame: Any = None
         self._t0 = 0.0
+        self._c0 = 0
+        self.cycle_s = 0.02            # s per device cycle (frames that carry a cycle count)
         self._targets = np.zeros(self.n_joints)
         self.steps = 0
 
@@ -97,6 +99,7 @@ class DevicePlant:
         while self._frame.time < t_end:
             self._frame = self.device.step()
         self._t0 = self._frame.time
+        self._c0 = getattr(self._frame, "cycle", None) or 0
         self.steps = 0
         return DevicePlant.sensors(self)
 
@@ -131,7 +134,12 @@ class DevicePlant:
 
     @property
     def time(self) -> float:
-        return 0.0 if self._frame is None else round(float(self._frame.time) - self._t0, 9)
+        f = self._frame
+        if f is None:
+            return 0.0
+        if getattr(f, "cycle", None) is not None:   # a cycle count (the server's clock drifts: float32)
+            return round((f.cycle - self._c0) * self.cycle_s, 9)
+        return round(float(f.time) - self._t0, 9)
 
     @property
     def frame(self) -> Any:

@@ -56,6 +56,8 @@ class SensorFrame:
     play_mode: str | None = None
     dropped: int = 0                           # stale perceptions skipped (real-time mode)
     truth: dict[str, Any] | None = None        # ground truth, only from our own simulator (OdeDevice)
+    cycle: int | None = None                   # server cycles since the first perception (messages + lost)
+    game_time: float | None = None             # s, the game clock of the GS perceptor (stands still before kick-off)
 
 
 class NaoDevice(Protocol):
@@ -93,8 +95,12 @@ class SimSparkDevice:
         self._last: Perception | None = None
         self._frame: SensorFrame | None = None
         self._seq = 0
-        self.time_anomalies = 0               # perceptions whose time did not advance
-        self.time_gaps = 0                    # cycles the server advanced without us (sync: lost)
+        self.time_anomalies = 0               # perceptions whose time step is implausible (see _lost_between)
+        self.time_gaps = 0                    # cycles the server ran without a perception to us (real time)
+        self.cycle = 0                        # server cycles since the first perception
+        self._bad_seen = 0
+        self.assigned: tuple[int, str | None] | None = None   # (unum, team) the server gave us (first GS)
+        self._wake = False
 
     # ------------------------------------------------------------------ public
     def start(self) -> SensorFrame:
@@ -154,9 +160,18 @@ class SimSparkDevice:
         return dict(self._targets)
 
     # ------------------------------------------------------------------ internals
+    def wake(self) -> None:
+        """Make the next answer move every joint, however little (1e-4 rad/s): the server enables a
+        body disabled by ODE's auto-disable (a robot moved at rest hangs where it was put) only on a
+        non-zero hinge command."""
+        self._wake = True
+
     def _answer(self, extra: str = "") -> None:
         assert self._last is not None
         cmds = self.servos.command(self._last.joints, self._targets)
+        if self._wake:
+            self._wake = False
+            cmds = {e: (v if abs(v) >= 1e-4 else math.copysign(1e-4, v)) for e, v in cmds.items()}
         self.client.send(extra, *(format_expr(e, v) for e, v in cmds.items()), "(syn)")
 
     def _probe(self) -> str:
@@ -182,11 +197,11 @@ class SimSparkDevice:
         dt = None
         if prev is not None:
             dt = p.time - prev.time
+            self.cycle += 1 + self._lost_between(dt)
             if dt <= 1e-9:
-                self.time_anomalies += 1
                 dt = None
-            elif dt > CYCLE_S * 1.5:
-                self.time_gaps += int(round(dt / CYCLE_S)) - 1
+        if p.game is not None and p.game.unum is not None:
+            self.assigned = (p.game.unum, p.game.team)
         missing = [n for n in JOINT_NAMES if n not in p.joints]
         if missing:
             raise SimSparkError(f"simspark: perception at t={p.time:.2f} lacks joints {' '.join(missing)}"
@@ -200,8 +215,33 @@ class SimSparkDevice:
             foot_force=force,
             foot_point={f: (p.feet[f].point if f in p.feet else None) for f in FEET},
             contact={f: force[f][2] > CONTACT_N for f in FEET},
-            play_mode=p.game.play_mode if p.game else (self._frame.play_mode if self._frame else None))
+            play_mode=p.game.play_mode if p.game else (self._frame.play_mode if self._frame else None),
+            cycle=self.cycle, game_time=p.game.game_time if p.game else None)
         frame.pose = self.pose.update(frame.time, frame.positions, frame.gyro, frame.acc, frame.foot_force)
         self._seq += 1
         self._last, self._frame = p, frame
         return frame
+
+    def _lost_between(self, dt: float) -> int:
+        """Server cycles lost between two perceptions dt apart (s, as printed).
+
+        In sync mode the server waits for our answer: every message is the next cycle, so the lost
+        ones are the messages that came but could not be used (bad, skipped and answered with a bare
+        syn); the printed time is no cycle counter there (it has 2 decimals, and the server's float32
+        clock accumulates rounding at large times: it can step by 0.01 or 0.03 s), a step outside
+        [0.005, 0.035] s per cycle is counted as a time anomaly. In real time, n cycles print as
+        0.02 n +- 0.01 s: lost = ceil((dt - 0.0101) / 0.02) - 1, so a 0.03 s step (one cycle with
+        rounding, or two) counts as none."""
+        bad = self.client.stats.bad_messages
+        skipped, self._bad_seen = bad - self._bad_seen, bad
+        if self.mode == "sync" or self.mode is None:
+            if not 0.005 * (1 + skipped) <= dt <= 0.035 * (1 + skipped):
+                self.time_anomalies += 1
+            self.time_gaps += skipped
+            return skipped
+        if dt <= 1e-9:
+            self.time_anomalies += 1
+            return 0
+        lost = max(0, math.ceil((dt - 0.0101) / CYCLE_S) - 1)
+        self.time_gaps += lost
+        return lost

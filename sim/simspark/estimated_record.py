@@ -141,6 +141,7 @@ class EstimatedRecorder:
         self._fall_time: Optional[float] = None
         self._grounded = False
         self._cos_tilt = math.cos(math.radians(self.options.fall_tilt_deg))
+        self.pose_source = "estimated"    # "truth" once a row carried the monitor's torso pose
 
     def __len__(self) -> int:
         return len(self.rows)
@@ -157,14 +158,20 @@ class EstimatedRecorder:
         return p, self._yaw_r @ est.rotation
 
     def add(self, frame: Any, t: float, *, targets: Optional[Sequence[float]] = None,
-            cmd: Optional[Mapping[str, float]] = None) -> np.ndarray:
+            cmd: Optional[Mapping[str, float]] = None,
+            torso: Optional[tuple[np.ndarray, np.ndarray]] = None) -> np.ndarray:
         """One row from a device frame (sim.simspark.device.SensorFrame with its pose) at run time t.
-        targets: the servo targets (model order); cmd: velocities sent, by perceptor name."""
+        targets: the servo targets (model order); cmd: velocities sent, by perceptor name; torso: the
+        torso's true (world position, rotation) from the server's monitor, used instead of the estimate."""
         if frame.pose is None:
             raise ValueError("EstimatedRecorder.add: the frame has no pose estimate")
         names = self.model.joint_names
         q = np.array([frame.positions[n] for n in names])
-        tp, tr = self.world_pose(frame)
+        if torso is None:
+            tp, tr = self.world_pose(frame)
+        else:
+            tp, tr = np.asarray(torso[0], dtype=float), np.asarray(torso[1], dtype=float)
+            self.pose_source = "truth"
         bpos, brot = self.kin.poses(q)
         wpos = tp + bpos @ tr.T
         wquat = np.array([rot_to_quat(tr @ r) for r in brot])
@@ -215,7 +222,7 @@ class EstimatedRecorder:
             "bodies": [{"name": b.name, "shape": b.shape, "lengths": b.lengths, "radius": b.radius,
                         "length": b.length, "collider": b.collider} for b in m.bodies],
             "layout": {k: [v[0], list(v[1])] for k, v in self.layout.items()}, "n_out": self.n_out,
-            "start": list(self.beam), "pose": "estimated", "source": self.source,
+            "start": list(self.beam), "pose": self.pose_source, "source": self.source,
         }
 
     def save(self, path: str | Path) -> Path:

@@ -51,7 +51,7 @@ from typing import Sequence
 
 __all__ = ["ENV_PREFIX", "TESTED_VERSION", "ServerError", "ServerNotFound", "ServerStartFailed", "Install",
            "find_install", "write_config", "Config", "RcssServer", "in_private_network", "private_network_cmd",
-           "bring_up_loopback"]
+           "bring_up_loopback", "reexec_in_private_network"]
 
 ENV_PREFIX = "CPGWALK_RCSSSERVER3D"
 TESTED_VERSION = "0.7.3"
@@ -201,6 +201,32 @@ def private_network_cmd(argv: Sequence[str]) -> list[str]:
     return [exe, "--user", "--map-root-user", "--net", "--", *argv]
 
 
+def reexec_in_private_network(module: str, argv: Sequence[str]) -> None:
+    """Make sure this process runs in a network namespace of its own: if it does not, re-execute
+    `python -m module argv` under unshare (same PID: unshare execs); inside, bring up loopback.
+    Returns only inside the private namespace; raises ServerError (one line) when that fails."""
+    marker = os.environ.get(_INSIDE)
+    if marker == str(os.getpid()):
+        os.environ.pop(_INSIDE, None)
+        try:
+            bring_up_loopback()
+        except OSError as e:
+            raise ServerError("cannot bring up the loopback device in the private network namespace: "
+                              f"{e.strerror or e}") from None
+        if not in_private_network():
+            raise ServerError("unshare did not give a private network namespace")
+        return
+    if in_private_network():
+        bring_up_loopback()
+        return
+    cmd = private_network_cmd([sys.executable, "-m", module, *argv])
+    env = dict(os.environ)
+    env[_INSIDE] = str(os.getpid())
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execvpe(cmd[0], cmd, env)
+
+
 def _listening(port: int) -> bool:
     """Something listens on TCP `port` in this namespace (/proc/net/tcp*, no connection made: a
     probe connection to the agent port would create an agent)."""
@@ -334,11 +360,17 @@ class RcssServer:
             print(f"{PROG}: warning: rcssserver3d pid {p.pid} not reaped 10 s after SIGKILL", file=sys.stderr)
             return None
 
+    def close(self) -> None:
+        """stop(), then remove the scratch folder when it is ours."""
+        self.stop()
+        if self._own_folder:
+            shutil.rmtree(self.folder, ignore_errors=True)
+
     def __enter__(self) -> "RcssServer":
         return self.start()
 
     def __exit__(self, *exc: object) -> None:
-        self.stop()
+        self.close()
 
 
 # ---------------------------------------------------------------------------------------------- CLI
@@ -393,26 +425,22 @@ def main(argv: Sequence[str] | None = None) -> int:
         return _err("no command given (python -m sim.simspark.server -- COMMAND ...), or --check")
     if args.timeout is not None and not 0 < args.timeout <= 7 * 86400:
         return _err(f"--timeout must be in (0, 604800] s, got {args.timeout}")
-    if os.environ.get(_INSIDE) != str(os.getpid()):
-        # not yet in a namespace of our own: re-execute under unshare (same PID: unshare execs)
-        try:
-            argv2 = private_network_cmd([sys.executable, "-m", PROG, *(argv if argv is not None else sys.argv[1:])])
-        except ServerError as e:
-            return _err(str(e))
-        env = dict(os.environ)
-        env[_INSIDE] = str(os.getpid())
-        os.execvpe(argv2[0], argv2, env)
+    try:
+        # a namespace of our own: re-execute under unshare unless already in one (a fresh one per launch)
+        if os.environ.get(_INSIDE) != str(os.getpid()):
+            os.environ.pop(_INSIDE, None)
+            cmd_ = private_network_cmd([sys.executable, "-m", PROG, *(argv if argv is not None else sys.argv[1:])])
+            env = dict(os.environ)
+            env[_INSIDE] = str(os.getpid())
+            sys.stdout.flush()
+            os.execvpe(cmd_[0], cmd_, env)
+        reexec_in_private_network(PROG, [])
+    except ServerError as e:
+        return _err(str(e))
     return _run_inside(inst, args, cmd)
 
 
 def _run_inside(inst: Install, args: argparse.Namespace, cmd: list[str]) -> int:
-    os.environ.pop(_INSIDE, None)
-    try:
-        bring_up_loopback()
-    except OSError as e:
-        return _err(f"cannot bring up the loopback device in the private network namespace: {e.strerror or e}")
-    if not in_private_network():
-        return _err("unshare did not give a private network namespace")
     srv = RcssServer(inst, agent_port=args.agent_port, monitor_port=args.monitor_port, sync=not args.realtime,
                      paced=args.paced, monitor_step=args.monitor_step, startup_timeout=args.startup_timeout)
     child: subprocess.Popen[bytes] | None = None
