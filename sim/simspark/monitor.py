@@ -44,7 +44,7 @@ from typing import Callable, Optional
 from .sexp import MAX_MESSAGE_BYTES, FrameDecoder, FramingError, Node, ParseError, encode_frame, parse
 
 __all__ = ["DEFAULT_MONITOR_PORT", "MonitorError", "TorsoTruth", "SceneIndex", "MonitorClient",
-           "index_full_scene", "read_delta", "FIELD_LENGTH", "FIELD_WIDTH"]
+           "index_full_scene", "read_delta", "read_delta_strict", "compose", "FIELD_LENGTH", "FIELD_WIDTH"]
 
 DEFAULT_MONITOR_PORT = 3200
 FIELD_LENGTH, FIELD_WIDTH = 30.0, 20.0      # m (the full scene's header says so too)
@@ -178,6 +178,8 @@ def read_delta(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[float, 
                 raise ParseError(f"delta ends before node {k}", len(payload))
             if k in want:
                 m = _SLT_AT.match(payload, pos)
+                if m is None and payload.startswith((b"(nd (SLT", b"(nd TRF (SLT"), pos):
+                    raise ParseError("SLT: not 16 numbers", pos)
                 if m is not None:
                     vals = m.group(1).split()
                     try:
@@ -190,7 +192,35 @@ def read_delta(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[float, 
     return found, env
 
 
-def _compose(chain: tuple[int, ...], local: dict[int, tuple[float, ...]]) -> tuple[tuple[float, float, float], tuple[float, ...]]:
+def read_delta_strict(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[float, ...]], dict[str, str]]:
+    """The reference for read_delta: the same result from the strict parser and a tree walk."""
+    tops = parse(payload)
+    if len(tops) != 3 or tops[1].head != "RDS":
+        raise ParseError("a scene delta is (header)(RDS 0 1)(scene)", 0)
+    env = {it.head: it[1] for it in tops[0] if isinstance(it, Node) and it.head in ("time", "play_mode", "half")
+           and len(it) == 2 and isinstance(it[1], str)}
+    found: dict[int, tuple[float, ...]] = {}
+    want = set(idx.chain)
+    k = 0
+    stack: list[Node] = list(reversed(tops[2]))
+    while stack:
+        node = stack.pop()
+        if not isinstance(node, Node) or node.head != "nd":
+            continue
+        if k in want:
+            for it in node[1:]:
+                if isinstance(it, Node) and it.head == "SLT":
+                    if len(it) != 17:
+                        raise ParseError(f"SLT has {len(it) - 1} values, needs 16", it.offset)
+                    found[k] = _floats(it[1:], it.offset, "SLT")
+        k += 1
+        stack.extend(reversed([it for it in node[1:] if isinstance(it, Node) and it.head == "nd"]))
+    if k != idx.nodes:
+        raise ParseError(f"delta has {k} nodes, the full scene {idx.nodes}", 0)
+    return found, env
+
+
+def compose(chain: tuple[int, ...], local: dict[int, tuple[float, ...]]) -> tuple[tuple[float, float, float], tuple[float, ...]]:
     """World pose of the chain's last transform: the product of the column-major 4x4 locals."""
     r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]   # row-major 3x3
     t = [0.0, 0.0, 0.0]
@@ -420,7 +450,7 @@ class MonitorClient:
         idx = self.index
         if idx is None or not idx.chain:
             return
-        pos, rot = _compose(idx.chain, local)
+        pos, rot = compose(idx.chain, local)
         tr = TorsoTruth(k, self.game_time, self.play_mode, pos, rot)
         self.latest = tr
         if len(self.history) < self.max_history:
