@@ -107,6 +107,9 @@ def add_server_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--start", type=_start_pose, default=None, metavar="X,Y,HEADING",
                    help="--sim simspark: field position (m) and heading (deg from field +x) of the start; default: "
                         "the lane start, a 25 m straight centred on the 30 m x 20 m field at that heading")
+    p.add_argument("--play-mode", choices=("PlayOn", "BeforeKickOff"), default="PlayOn",
+                   help="--sim simspark with the monitor: the play mode to run in (default PlayOn; before kick-off "
+                        "the referee moves a robot out of the other half, which the run reports as an error)")
     p.add_argument("--launch-server", action="store_true",
                    help="--sim simspark: start an installed rcssserver3d for every run (CPGWALK_RCSSSERVER3D or on "
                         "PATH; sync mode, unpaced), all in a private network namespace (sim.simspark.server)")
@@ -165,7 +168,8 @@ def main(argv: list[str] | None = None) -> int:
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
                     sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
                     server_timeout_s=a.server_timeout, server_monitor_port=None if a.no_monitor else a.monitor_port,
-                    server_start=a.start, server_launch=a.launch_server, blend_in_s=a.blend)
+                    server_start=a.start, server_launch=a.launch_server, blend_in_s=a.blend,
+                    server_play_mode=a.play_mode)
     try:
         res = run_hil(cfg)
     except FirmwareError as e:

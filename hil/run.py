@@ -79,6 +79,7 @@ class RunConfig:
     server_monitor_port: Optional[int] = None  # the server's monitor port: ground truth, PlayOn, placement (None: estimate only)
     server_start: Optional[tuple[float, float, float]] = None   # field x, y, heading deg (default: the lane start)
     server_launch: bool = False               # start an installed rcssserver3d for this run (sim.simspark.server)
+    server_play_mode: str = "PlayOn"          # set over the monitor at the start (BeforeKickOff: the referee moves players)
     blend_in_s: Optional[float] = None        # play/learn: settle standing, blend into the teacher over this
     #                                           (None: the teacher's ramp on the server, 0 = settle in its first posture on ode)
 
@@ -134,7 +135,8 @@ def _server_world(cfg: RunConfig) -> Any:
            if cfg.server_monitor_port is not None else None)
     fxy = None if cfg.server_start is None else (cfg.server_start[0], cfg.server_start[1])
     return SimSparkWorld(SimSparkDevice(cfg.server_host, cfg.server_port, mode=cfg.server_mode,
-                                        timeout=cfg.server_timeout_s), monitor=mon, field_xy=fxy)
+                                        timeout=cfg.server_timeout_s), monitor=mon, field_xy=fxy,
+                         play_mode=cfg.server_play_mode)
 
 
 class _BlendedTeacher:

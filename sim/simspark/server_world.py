@@ -86,7 +86,7 @@ def _rot3(t: TorsoTruth) -> np.ndarray:
 
 class SimSparkWorld(DevicePlant):
     def __init__(self, device: Any, *, field_xy: tuple[float, float] | None = None,
-                 monitor: Optional[MonitorClient] = None, model: Model | None = None,
+                 monitor: Optional[MonitorClient] = None, play_mode: str = "PlayOn", model: Model | None = None,
                  options: Optional[WorldOptions] = None) -> None:
         self.model = model or load_model(DEFAULT_MODEL)
         super().__init__(device, self.model.joint_names)
@@ -94,6 +94,7 @@ class SimSparkWorld(DevicePlant):
         if abs(self.options.dt - 0.02) > 1e-12:
             raise ValueError(f"SimSparkWorld: the server's cycle is 0.02 s; options.dt is {self.options.dt}")
         self.monitor = monitor
+        self.play_mode = play_mode        # set over the monitor at the start (BeforeKickOff: the referee acts)
         self.field_xy = field_xy          # None: the lane start for the heading (monitor), else (-2, 0) (beam)
         self.body_names = tuple(b.name for b in self.model.bodies)
         self._est: Optional[EstimatedRecorder] = None
@@ -189,20 +190,20 @@ class SimSparkWorld(DevicePlant):
         mon.drain(quiet=0.02, timeout=0.5)
         z = mon.latest.pos[2]         # the height it settled to after its beam: the feet stay on the ground
         mon.send(mon.move_agent_expr(unum, team, place[0], place[1], z, place[2]), mon.ball_expr(*BALL_AWAY),
-                 mon.time_expr(0.0), mon.play_mode_expr("PlayOn"))
+                 mon.time_expr(0.0), mon.play_mode_expr(self.play_mode))
         for _ in range(MOVE_CYCLES):
             self.device.wake()
             self._frame = self.device.step()
             mon.poll()
             t = mon.latest
-            if (t is not None and self._frame.play_mode == "PlayOn"
+            if (t is not None and self._frame.play_mode == self.play_mode
                     and math.hypot(t.pos[0] - place[0], t.pos[1] - place[1]) < 0.02
                     and abs((t.heading_deg - place[2] + 180) % 360 - 180) < 0.5):
                 break
         else:
             t = mon.latest
             raise MonitorError(f"monitor: the trainer's move to ({place[0]:+.2f}, {place[1]:+.2f}, {place[2]:+.1f} deg) "
-                               f"and PlayOn did not show within {MOVE_CYCLES} cycles (torso at "
+                               f"and {self.play_mode} did not show within {MOVE_CYCLES} cycles (torso at "
                                f"{'none' if t is None else f'({t.pos[0]:+.2f}, {t.pos[1]:+.2f})'}, play mode "
                                f"{self._frame.play_mode})")
         self.device.wake()            # the bodies were moved at rest: make sure they are enabled
@@ -253,7 +254,10 @@ class SimSparkWorld(DevicePlant):
         return None if t is None else (np.array(t.pos, dtype=float), _rot3(t))
 
     def _run_time(self, t: TorsoTruth) -> float:
-        if t.game_time is not None and self._gt0 is not None:
+        """Run time of a monitor sample: from its game time where the game clock runs (PlayOn), else
+        the current perception's (before kick-off the clock stands still; the sample is then up to a
+        cycle off)."""
+        if t.game_time is not None and self._gt0 is not None and self.play_mode == "PlayOn":
             return round((t.game_time - self._gt0) / 0.02) * 0.02
         return self.time
 
