@@ -25,6 +25,7 @@ import can
 from hil.firmware import FW_BIN, FirmwareError
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
+from hil.server_opts import add_server_arguments, enter_server_namespace, run_fields
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -96,54 +97,12 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def add_server_arguments(p: argparse.ArgumentParser) -> None:
-    """The options of a run on rcssserver3d shared by run and demo (--sim simspark)."""
-    p.add_argument("--monitor-port", type=int, default=3200,
-                   help="--sim simspark: the server's monitor port, for its ground truth of the torso pose, PlayOn "
-                        "and placing the robot (default 3200)")
-    p.add_argument("--no-monitor", action="store_true",
-                   help="--sim simspark: no monitor: the robot is beamed (before kick-off, where the referee moves it "
-                        "out of the other half) and measured by the pose estimate alone")
-    p.add_argument("--start", type=_start_pose, default=None, metavar="X,Y,HEADING",
-                   help="--sim simspark: field position (m) and heading (deg from field +x) of the start; default: "
-                        "the lane start, a 25 m straight centred on the 30 m x 20 m field at that heading")
-    p.add_argument("--play-mode", choices=("PlayOn", "BeforeKickOff"), default="PlayOn",
-                   help="--sim simspark with the monitor: the play mode to run in (default PlayOn; before kick-off "
-                        "the referee moves a robot out of the other half, which the run reports as an error)")
-    p.add_argument("--launch-server", action="store_true",
-                   help="--sim simspark: start an installed rcssserver3d for every run (CPGWALK_RCSSSERVER3D or on "
-                        "PATH; sync mode, unpaced), all in a private network namespace (sim.simspark.server)")
-
-
-def _start_pose(text: str) -> tuple[float, float, float]:
-    import math
-    parts = text.split(",")
-    try:
-        vals = tuple(float(v) for v in parts)
-    except ValueError:
-        vals = ()
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise argparse.ArgumentTypeError(f"expected X,Y,HEADING (three numbers, m, m, deg), got {text!r}")
-    x, y, h = vals
-    if abs(x) > 15 or abs(y) > 10:
-        raise argparse.ArgumentTypeError(f"({x:g}, {y:g}) is off the 30 m x 20 m field")
-    return vals  # type: ignore[return-value]
-
-
-def enter_server_namespace(a: argparse.Namespace, argv: list[str] | None) -> None:
-    """--launch-server: run in a private network namespace (re-executes this command under unshare)."""
-    if getattr(a, "sim", "ode") == "simspark" and getattr(a, "launch_server", False):
-        from sim.simspark.server import find_install, reexec_in_private_network
-        find_install()        # a one-line error before anything else when there is none
-        reexec_in_private_network("hil", list(argv) if argv is not None else sys.argv[1:])
-
-
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     try:
         enter_server_namespace(a, argv)
     except RuntimeError as e:
-        print(f"hil: error: {e}", file=sys.stderr)
+        print(f"hil{'' if a.cmd == 'run' else ' ' + a.cmd}: error: {e}", file=sys.stderr)
         return 2
     if a.cmd in ("demo", "acceptance"):
         from hil import demo
@@ -166,10 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                     kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
                     external_controller=a.external_controller,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
-                    sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
-                    server_timeout_s=a.server_timeout, server_monitor_port=None if a.no_monitor else a.monitor_port,
-                    server_start=a.start, server_launch=a.launch_server, blend_in_s=a.blend,
-                    server_play_mode=a.play_mode)
+                    server_mode=a.server_mode, blend_in_s=a.blend, **run_fields(a))
     try:
         res = run_hil(cfg)
     except FirmwareError as e:

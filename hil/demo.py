@@ -5,6 +5,7 @@ hand over to the CPG, walk 25 m on the CPG alone; `--starts N` adds the acceptan
     python -m hil demo --starts 5                        # ... and the 5 acceptance walks
     python -m hil demo --learn-on ground                 # learn while the teacher walks the robot
     python -m hil acceptance --nv-dir out/demo/learn/nv  # the acceptance walks from stored parameters
+    python -m hil demo --sim simspark --launch-server --starts 10   # the walks on rcssserver3d (below)
 
 1. learn (`hil run --scenario learn` machinery): bus, simulator and cpgwalk-fw come up; the
    teacher is streamed over CAN (CTRL_TEACH) to the controller, which learns online (its own
@@ -28,6 +29,19 @@ hand over to the CPG, walk 25 m on the CPG alone; `--starts N` adds the acceptan
 3. acceptance (`--starts N`): the same walk from N start conditions (teachers.walk_eval: beam
    heading, leg joint offsets while settling, a small push), each against: no fall, lateral drift
    <= 1.5 m, average speed >= 0.8 m/s over the 25 m.
+
+On the real server (`--sim simspark`, with `--launch-server` an installed rcssserver3d is started
+for every run in a private network namespace; else a running one at --host/--server-port): the
+learning stays on our simulator's test stand and the learned parameters (the firmware's store)
+carry over to the walks on the server. Why: the controller has no sensory input into the CPG, so
+what it learns does not depend on the robot (learning over the bus on the server gives the same
+switch time, issue 12), and the server has no test stand to hold a robot that a half-learned CPG
+would walk into a fall. The walks run on the server, placed on a lane by the trainer (a 25 m
+straight centred on the 30 m x 20 m field), in PlayOn, measured by the server's own ground truth
+(its monitor port; the pose estimate is reported beside it with its error); a referee move ends
+a walk with an error. The acceptance starts there face the lane within +-15 deg and get no push
+(the server has no external force for an agent); the verdict is issue 12's: >= 1.0 m/s,
+|lateral drift| <= 0.5 m, no fall, 25 m.
 
 Figures (in --out): fig2_rhythm.png (the paper's figure 2 from this run: the rhythm oscillator, from
 a shadow of the controller that reproduces every bus target bit for bit, against the teaching
@@ -63,6 +77,9 @@ WALK_TEACHER = REPO_ROOT / "teachers" / "walk6.csv"
 GOAL_M = 25.0
 MAX_DRIFT_M = 1.5
 MIN_SPEED = 0.8
+# issue 12's acceptance on the real server: 10 starts, each 25 m, >= 1.0 m/s, |lateral drift| <= 0.5 m, no fall
+SERVER_MIN_SPEED, SERVER_MAX_DRIFT_M = 1.0, 0.5
+SERVER_HEADING_SPAN = 15.0    # deg: server starts face the lane within this (25 m fit on the field only along it)
 
 
 def default_teacher() -> Path:
@@ -99,6 +116,10 @@ class DemoOptions:
     reflex: bool = True                # walks run the firmware's heading reflex when the teacher names one
     heading_reflex: Any = None         # teachers.heading.HeadingParams the walks use (from the teacher), or None
     compare_open_loop: bool = True     # acceptance: also play the teacher open loop from each start
+    sim: str = "ode"                   # where the walks run: ode, or simspark (learning stays on ode's test stand)
+    server: dict = dataclasses.field(default_factory=dict)   # hil.run.RunConfig fields of the server (server_opts)
+    min_speed: Optional[float] = None  # acceptance limits (default: MIN_SPEED / MAX_DRIFT_M, on the server issue 12's)
+    max_drift: Optional[float] = None
     gif: bool = False
     progress: bool = True
 
@@ -121,6 +142,7 @@ class Walk:
     t_cpg: float = 0.0         # s: from here on the CPG alone (after the soft start's ramp)
     phase0: float = 0.0        # teacher phase (periods) at t = 0 of the soft start
     cpg_part: tuple[float, float] = (0.0, 0.0)   # m, s walked on the CPG alone (after t_cpg)
+    limits: tuple[float, float] = (MIN_SPEED, MAX_DRIFT_M)   # m/s, m: the verdict's speed and drift limits
 
     @property
     def speed(self) -> float:
@@ -136,10 +158,11 @@ class Walk:
             why.append(f"fell at {self.fall_time:.2f} s")
         if not self.reached:
             why.append(f"did not reach {goal:g} m")
-        if abs(self.lateral) > MAX_DRIFT_M:
-            why.append(f"lateral drift {abs(self.lateral):.2f} m > {MAX_DRIFT_M} m")
-        if self.speed < MIN_SPEED:
-            why.append(f"speed {self.speed:.3f} m/s < {MIN_SPEED} m/s")
+        min_speed, max_drift = self.limits
+        if abs(self.lateral) > max_drift:
+            why.append(f"lateral drift {abs(self.lateral):.2f} m > {max_drift:g} m")
+        if self.speed < min_speed:
+            why.append(f"speed {self.speed:.3f} m/s < {min_speed:g} m/s")
         return not why, why
 
 
@@ -208,10 +231,29 @@ def world_options(o: DemoOptions) -> Any:
     return WorldOptions() if o.servo_kp is None else WorldOptions(servo_kp=o.servo_kp)
 
 
-def _run_cfg(o: DemoOptions, **kw: Any) -> Any:
+def _run_cfg(o: DemoOptions, on_server: bool = False, **kw: Any) -> Any:
+    """A run of the demo; `on_server`: on rcssserver3d when the walks go there (o.sim)."""
     from hil.run import RunConfig
+    srv = dict(o.server, sim="simspark", blend_in_s=0.0) if (on_server and o.sim == "simspark") else {}
     return RunConfig(bus=o.bus, port=o.port, group=o.group, teacher=o.teacher, settle_s=o.settle_s,
-                     progress=o.progress, world_options=world_options(o), **kw)
+                     progress=o.progress, world_options=world_options(o), **srv, **kw)
+
+
+def limits(o: DemoOptions) -> tuple[float, float]:
+    """(min speed m/s, max |lateral drift| m) of the acceptance verdict."""
+    dflt = (SERVER_MIN_SPEED, SERVER_MAX_DRIFT_M) if o.sim == "simspark" else (MIN_SPEED, MAX_DRIFT_M)
+    return (o.min_speed if o.min_speed is not None else dflt[0], o.max_drift if o.max_drift is not None else dflt[1])
+
+
+def server_conditions(conds: Sequence[Any]) -> list[Any]:
+    """The start conditions on the server: the same seeded joint offsets while settling, the heading
+    brought within +-SERVER_HEADING_SPAN of the lane ((h mod 2 span) - span; the nominal start stays
+    at 0), no push (the server has no external force for an agent)."""
+    out = []
+    for c in conds:
+        h = 0.0 if c.index == 0 else (c.heading_deg % (2 * SERVER_HEADING_SPAN)) - SERVER_HEADING_SPAN
+        out.append(dataclasses.replace(c, heading_deg=h, push_n=(0.0, 0.0, 0.0), push_s=0.0))
+    return out
 
 
 def open_loop(o: DemoOptions, tch: Any, cond: Any, phase0: float) -> Any:
@@ -374,7 +416,7 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
             return True
         return bool(world.fallen)
 
-    cfg = _run_cfg(o, scenario="free", seconds=o.walk_s, out=out, nv_dir=nv_dir, load_slot=0, heading_deg=heading,
+    cfg = _run_cfg(o, True, scenario="free", seconds=o.walk_s, out=out, nv_dir=nv_dir, load_slot=0, heading_deg=heading,
                    start_posture=start, before_tick=before, stop_when=stop, pictures=pictures, gif=o.gif and pictures,
                    extra=soft, fw_load=soft is None, fw_args=reflex_fw_args(o))
     w0 = time.perf_counter()
@@ -407,7 +449,7 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
     cpg_part = (float(dist - fwd[min(k, fwd.size - 1)]), float(t_end - t_cpg))
     return Walk(label, dist, t_end, reached, lat, float(s["heading_change_deg"]), bool(s["fell"]), s.get("fall_time_s"),
                 step, wall, out, s, res.lines, t_cpg, (soft.offset / soft.period) if soft is not None else 0.0,
-                cpg_part)
+                cpg_part, limits(o))
 
 
 def actuator_limits(npz: Path, joints: Sequence[str], t_from: float) -> dict[str, dict[str, float]]:
@@ -427,7 +469,9 @@ def actuator_limits(npz: Path, joints: Sequence[str], t_from: float) -> dict[str
         i = names.index(j)
         jm = model.joints[i]
         out[j] = {"at_speed_limit_pct": float(100 * np.mean(np.abs(cmd[:, i]) >= 0.999 * jm.max_speed)),
-                  "at_torque_limit_pct": float(100 * np.mean(np.abs(eff[:, i]) >= 0.95 * jm.fmax)),
+                  # the server reports no joint torque (NaN in its recording)
+                  "at_torque_limit_pct": (float(100 * np.mean(np.abs(eff[:, i]) >= 0.95 * jm.fmax))
+                                          if np.all(np.isfinite(eff[:, i])) else None),
                   "tracking_rms_rad": float(np.sqrt(np.mean((tg[:, i] - q[:, i]) ** 2)))}
     return out
 
@@ -499,7 +543,20 @@ def handover_plot(L: Learned, joints: Sequence[str], path: Path) -> None:
     plt.close(fig)
 
 
-def acceptance_plot(walks: list[Walk], path: Path) -> None:
+def server_line(w: Walk) -> str:
+    """A walk on the server: the ground truth it was measured with, beside the pose estimate."""
+    s = w.summary
+    est, err, tr = s.get("estimate") or {}, s.get("estimate_error") or {}, s.get("truth") or {}
+    if s.get("pose") != "truth" or not est:
+        return "measured by the pose estimate (no monitor: no ground truth)"
+    pct = err.get("distance_pct")
+    return (f"ground truth (monitor) from ({tr['start'][0]:+.2f}, {tr['start'][1]:+.2f}, {tr['start'][2]:+.1f} deg); "
+            f"pose estimate {est['distance_m']:.2f} m, lateral {est['lateral_m']:+.2f} m, falls {int(est['fell'])}: error "
+            f"{err['distance_m']:+.3f} m" + (f" ({pct:+.2f} %)" if pct is not None else "")
+            + f", lateral {err['lateral_m']:+.3f} m, heading {err['heading_deg']:+.1f} deg")
+
+
+def acceptance_plot(walks: list[Walk], path: Path, max_drift: float = MAX_DRIFT_M) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -518,7 +575,7 @@ def acceptance_plot(walks: list[Walk], path: Path) -> None:
         ax.plot(fwd, lat, lw=1.5, label=f"{w.label}: {'pass' if ok else 'FAIL'}")
         if w.fell:
             ax.plot(fwd[-1], lat[-1], "rx", ms=10, mew=2)
-    ax.axhspan(-MAX_DRIFT_M, MAX_DRIFT_M, color="tab:green", alpha=0.08, label=f"|drift| <= {MAX_DRIFT_M} m")
+    ax.axhspan(-max_drift, max_drift, color="tab:green", alpha=0.08, label=f"|drift| <= {max_drift:g} m")
     ax.axvline(GOAL_M, color="k", ls="--", lw=1)
     ax.set_xlabel("forward along the start heading, m")
     ax.set_ylabel("lateral (left +), m")
@@ -609,6 +666,8 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         main_walk = walk(o, tch, nv_dir, posture, t_store, o.out / "walk", "walk")
         for line in main_walk.lines:
             _say("  " + line)
+        if o.sim == "simspark":
+            _say(f"demo: walk on the server: {server_line(main_walk)}")
         rec = load_recording(main_walk.out / "run.npz")
         render.snapshot_strip(rec, o.out / "fig5_strip.png", n=8)
         render.path_plot(rec, o.out / "path.png",
@@ -631,8 +690,9 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
              + ", ".join(f"{j} {v:.2f} %" for j, v in rms.items() if v is not None) + " of amplitude"
              + ("; held: " + ", ".join(j for j, v in rms.items() if v is None) if None in rms.values() else ""))
         _say("demo: servos during the walk (the simulator): at the velocity limit / at the torque limit / tracking RMS: "
-             + ", ".join(f"{j} {v['at_speed_limit_pct']:.0f} % / {v['at_torque_limit_pct']:.0f} % / "
-                         f"{v['tracking_rms_rad']:.3f} rad" for j, v in lim.items()))
+             + ", ".join(f"{j} {v['at_speed_limit_pct']:.0f} % / "
+                         + ("n/a" if v['at_torque_limit_pct'] is None else f"{v['at_torque_limit_pct']:.0f} %")
+                         + f" / {v['tracking_rms_rad']:.3f} rad" for j, v in lim.items()))
         _say(f"demo: distance {main_walk.distance:.2f} m, time {main_walk.time:.2f} s, average speed "
              f"{main_walk.speed:.3f} m/s, lateral drift {main_walk.lateral:+.2f} m, heading change "
              f"{main_walk.heading_deg:+.1f} deg, falls {int(main_walk.fell)}"
@@ -643,11 +703,16 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     rc = 0
     if o.starts > 0:
         from tqdm import tqdm
-        _say(f"demo: {'3/3 ' if do_walk else ''}acceptance: {o.starts} start conditions (teachers.walk_eval, seed {o.seed}), each up to "
-             f"{o.walk_m:g} m: no fall, |lateral drift| <= {MAX_DRIFT_M} m, speed >= {MIN_SPEED} m/s")
+        min_speed, max_drift = limits(o)
+        _say(f"demo: {'3/3 ' if do_walk else ''}acceptance: {o.starts} start conditions (teachers.walk_eval, seed {o.seed}"
+             + (f"; on the server each on the lane, heading within +-{SERVER_HEADING_SPAN:g} deg of it, no push"
+                if o.sim == "simspark" else "") + f"), each up to "
+             f"{o.walk_m:g} m: no fall, |lateral drift| <= {max_drift:g} m, speed >= {min_speed:g} m/s")
         walks = []
-        for c in tqdm(start_conditions(o.starts, o.seed), desc="acceptance", unit="walk",
-                      disable=not (o.progress and sys.stderr.isatty())):
+        conds = start_conditions(o.starts, o.seed)
+        if o.sim == "simspark":
+            conds = server_conditions(conds)
+        for c in tqdm(conds, desc="acceptance", unit="walk", disable=not (o.progress and sys.stderr.isatty())):
             w = walk(o, tch, nv_dir, posture, t_store, o.out / f"start{c.index}", f"start {c.index}", cond=c, pictures=False)
             w.summary["start_heading_deg"] = c.heading_deg
             ok, why = w.verdict(o.walk_m)
@@ -656,6 +721,8 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                  f"{max([abs(v) for v in c.joint_offset.values()] or [0.0]):.3f} rad while settling, push "
                  f"{math.hypot(c.push_n[0], c.push_n[1]):.1f} N x {c.push_s:.2f} s at {c.push_at_s:.2f} s")
             _say(f"  start {c.index}: {w.line()} -> {'PASS' if ok else 'FAIL: ' + '; '.join(why)}")
+            if o.sim == "simspark":
+                _say(f"  start {c.index}: {server_line(w)}")
             if o.compare_open_loop:
                 r = open_loop(o, tch, c, w.phase0)
                 ol = (f"25 m in {r.t_goal:.2f} s ({GOAL_M / r.t_goal:.3f} m/s), lateral drift {r.lateral_at_goal:+.2f} m"
@@ -667,7 +734,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                                           "distance": r.distance, "duration": r.duration}
             if not ok and acceptance_fails:
                 rc = 1
-        acceptance_plot(walks, o.out / "acceptance_paths.png")
+        acceptance_plot(walks, o.out / "acceptance_paths.png", max_drift)
         passed = sum(w.verdict(o.walk_m)[0] for w in walks)
         best = max(walks, key=lambda w: w.speed if w.reached and not w.fell else 0.0)
         report["acceptance"] = {"starts": [_walk_json(w) for w in walks], "passed": passed,
@@ -688,7 +755,9 @@ def _walk_json(w: Walk) -> dict[str, Any]:
     return {"label": w.label, "distance_m": w.distance, "time_s": w.time, "speed_m_s": w.speed, "reached": w.reached,
             "lateral_m": w.lateral, "heading_change_deg": w.heading_deg, "fell": w.fell, "fall_time_s": w.fall_time,
             "first_step_rad": w.first_step, "t_cpg_s": w.t_cpg, "cpg_alone_m": w.cpg_part[0], "cpg_alone_s": w.cpg_part[1], "wall_s": w.wall_s, "pass": ok, "why": why, "line": w.line(),
-            "open_loop": w.summary.get("open_loop")}
+            "open_loop": w.summary.get("open_loop"), "pose": w.summary.get("pose"),
+            "estimate": w.summary.get("estimate"), "estimate_error": w.summary.get("estimate_error"),
+            "truth_start": (w.summary.get("truth") or {}).get("start")}
 
 
 def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None:
@@ -735,6 +804,14 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
     ap.add_argument("--port", type=int, default=43113, help="UDP port of the host-local bus (default 43113)")
     ap.add_argument("--gif", action="store_true", help="also write walk/run.gif")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ap.add_argument("--min-speed", type=float, default=None,
+                    help=f"acceptance: slowest passing average speed, m/s (default {MIN_SPEED:g}; --sim simspark "
+                         f"{SERVER_MIN_SPEED:g}, issue 12's)")
+    ap.add_argument("--max-drift", type=float, default=None,
+                    help=f"acceptance: largest passing |lateral drift|, m (default {MAX_DRIFT_M:g}; --sim simspark "
+                         f"{SERVER_MAX_DRIFT_M:g})")
+    from hil.server_opts import add_server_arguments
+    add_server_arguments(ap, connection=True)
 
 
 def main(args: argparse.Namespace, acceptance: bool = False) -> int:
@@ -751,8 +828,13 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
     o = DemoOptions(teacher=teacher, out=args.out, starts=args.starts, seed=args.seed, walk_m=args.walk_m,
                     walk_s=args.walk_s, settle_s=args.settle, bus=args.bus, port=args.port, gif=args.gif,
                     progress=not args.no_progress, hold_posture=not args.no_hold_posture,
-                    soft_start=not args.hard_start, servo_kp=args.servo_kp, compare_open_loop=not args.no_open_loop,
-                    reflex=not args.no_reflex)
+                    soft_start=not args.hard_start, servo_kp=args.servo_kp,
+                    # the open-loop comparison runs in our simulator: not what a walk on the server is compared with
+                    compare_open_loop=not args.no_open_loop and args.sim == "ode",
+                    reflex=not args.no_reflex, sim=args.sim, min_speed=args.min_speed, max_drift=args.max_drift)
+    if args.sim == "simspark":
+        from hil.server_opts import run_fields
+        o.server = {k: v for k, v in run_fields(args).items() if k != "sim"}
     if acceptance:
         o.nv_dir = args.nv_dir
     else:

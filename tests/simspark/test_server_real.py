@@ -140,3 +140,26 @@ def _servers() -> set[int]:
         if exe.endswith(b"rcssserver3d"):
             out.add(int(p.name))
     return out
+
+
+def test_the_demo_on_the_server_end_to_end(tmp_path: Path) -> None:
+    """Learn on our simulator's test stand, carry the parameters over, walk on the server (short)."""
+    if not FW.exists():
+        pytest.skip(f"firmware not built: {FW} (make firmware)")
+    out = tmp_path / "demo"
+    r = subprocess.run([sys.executable, "-m", "hil", "demo", "--sim", "simspark", "--launch-server", "--walk-m", "2",
+                        "--walk-s", "8", "--starts", "1", "--no-progress", "--out", str(out)],
+                       cwd=REPO_ROOT, capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr[-2000:]
+    last = r.stdout.strip().splitlines()[-1]
+    assert last.startswith("walked ") and "falls 0" in last
+    rep = json.loads((out / "demo.json").read_text())
+    w = rep["walk"]
+    assert w["pose"] == "truth" and w["reached"] and not w["fell"] and w["distance_m"] >= 2.0
+    assert abs(w["estimate_error"]["distance_pct"]) < 8.0
+    assert w["truth_start"][0] == pytest.approx(-12.5, abs=0.02)       # on the lane
+    a = rep["acceptance"]["starts"][0]
+    assert a["pose"] == "truth" and a["reached"] and a["distance_m"] >= 2.0
+    assert "walk on the server: ground truth (monitor)" in r.stdout
+    learn = json.loads((out / "learn" / "summary.json").read_text())
+    assert learn.get("sim", "ode") != "simspark"                          # learning stayed on our simulator
