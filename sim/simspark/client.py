@@ -19,7 +19,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field
 
-from .perception import Perception, decode
+from .perception import Perception, decode, decode_fast
 from .sexp import MAX_MESSAGE_BYTES, FrameDecoder, FramingError, ParseError, encode_frame, format_expr, parse
 
 __all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "SimSparkError", "ServerTimeout", "ServerClosed",
@@ -189,7 +189,8 @@ class SimSparkClient:
     def _accept(self, payload: bytes) -> Perception | None:
         """Decode a payload; None (counted) for a bad one unless that is fatal."""
         try:
-            p = decode(parse(payload))
+            # the server's own shape by the fast path; anything else by the strict parser (perception.py)
+            p = decode_fast(payload) or decode(parse(payload))
         except ParseError as e:
             self.stats.bad_messages += 1
             self._bad_in_row += 1

@@ -14,6 +14,10 @@ that `sim.render` (snapshot strip, top-view path, GIF) and `load_recording` work
 - every other body: forward kinematics from the perceived joint angles through the model's hinges
   (product of exponentials over the rest-pose anchors and axes of sim/nao_type0.json, the same
   hinges as the server's, see README.md), attached to the estimated torso pose.
+- every body's pose and the centre of mass are filled for many rows at once (`fill_bodies`, when a
+  recording is detached or saved), not every cycle: per cycle it would cost more than the rest of
+  the bridge.
+- with the server's monitor (`add(..., torso=)`), the torso is placed at its true pose instead.
 - centre of mass: the body masses at those poses. `effort` is NaN (the server reports no torque);
   `cmd` is the velocity the bridge sent; `fallen` is latched from the estimate with our
   simulator's thresholds (torso centre below `fall_height` or tilted more than `fall_tilt_deg`),
@@ -40,6 +44,36 @@ from sim.world import FIELDS, frame_layout
 from .pose import rotation
 
 __all__ = ["BodyKinematics", "EstimatedRecorder", "rot_to_quat"]
+
+
+def rot_to_quat_batch(r: np.ndarray) -> np.ndarray:
+    """rot_to_quat for (..., 3, 3) rotations at once: the same branch choice, the same result."""
+    m = np.asarray(r, dtype=float)
+    m00, m11, m22 = m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    q = np.empty(m.shape[:-2] + (4,))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s0 = 2.0 * np.sqrt(np.maximum(tr + 1.0, 0.0))
+        s1 = 2.0 * np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 0.0))
+        s2 = 2.0 * np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 0.0))
+        s3 = 2.0 * np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 0.0))
+        c0 = np.stack([0.25 * s0, (m[..., 2, 1] - m[..., 1, 2]) / s0, (m[..., 0, 2] - m[..., 2, 0]) / s0,
+                       (m[..., 1, 0] - m[..., 0, 1]) / s0], -1)
+        c1 = np.stack([(m[..., 2, 1] - m[..., 1, 2]) / s1, 0.25 * s1, (m[..., 0, 1] + m[..., 1, 0]) / s1,
+                       (m[..., 0, 2] + m[..., 2, 0]) / s1], -1)
+        c2 = np.stack([(m[..., 0, 2] - m[..., 2, 0]) / s2, (m[..., 0, 1] + m[..., 1, 0]) / s2, 0.25 * s2,
+                       (m[..., 1, 2] + m[..., 2, 1]) / s2], -1)
+        c3 = np.stack([(m[..., 1, 0] - m[..., 0, 1]) / s3, (m[..., 0, 2] + m[..., 2, 0]) / s3,
+                       (m[..., 1, 2] + m[..., 2, 1]) / s3, 0.25 * s3], -1)
+    b0 = tr > 0
+    b1 = ~b0 & (m00 > m11) & (m00 > m22)
+    b2 = ~b0 & ~b1 & (m11 > m22)
+    q[...] = c3
+    q[b2] = c2[b2]
+    q[b1] = c1[b1]
+    q[b0] = c0[b0]
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] >= 0, q, -q)
 
 
 def rot_to_quat(r: np.ndarray) -> np.ndarray:
@@ -95,6 +129,32 @@ class BodyKinematics:
         self._index = {b.name: i for i, b in enumerate(model.bodies)}
         self._rest = np.array([b.rest_pos for b in model.bodies], dtype=float)
         self.masses = np.array([b.mass for b in model.bodies], dtype=float)
+
+    def poses_batch(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """poses() for N rows of joint angles (N, nj) at once: ((N, B, 3), (N, B, 3, 3))."""
+        q = np.asarray(q, dtype=float)
+        n, nb = q.shape[0], len(self.model.bodies)
+        rot = np.zeros((n, nb, 3, 3))
+        off = np.zeros((n, nb, 3))
+        pos = np.zeros((n, nb, 3))
+        eye = np.eye(3)
+        for i in self._order:
+            jj = self._joint_of[i]
+            if jj is None:
+                rot[:, i] = eye
+            else:
+                k, j = jj
+                p = self._index[j.parent]
+                ax = np.asarray(j.axis, dtype=float)
+                ax = ax / np.linalg.norm(ax)
+                kx = np.array([[0.0, -ax[2], ax[1]], [ax[2], 0.0, -ax[0]], [-ax[1], ax[0], 0.0]])
+                th = q[:, k][:, None, None]
+                g = eye + np.sin(th) * kx + (1.0 - np.cos(th)) * (kx @ kx)      # (N, 3, 3), Rodrigues
+                a = np.asarray(j.anchor, dtype=float)
+                rot[:, i] = rot[:, p] @ g
+                off[:, i] = np.einsum("nij,nj->ni", rot[:, p], a - g @ a) + off[:, p]
+            pos[:, i] = rot[:, i] @ self._rest[i] + off[:, i]
+        return pos, rot
 
     def poses(self, q: Sequence[float]) -> tuple[np.ndarray, np.ndarray]:
         """(positions (B, 3), rotations (B, 3, 3)) in the torso frame for joint angles q (model order)."""
@@ -172,9 +232,6 @@ class EstimatedRecorder:
         else:
             tp, tr = np.asarray(torso[0], dtype=float), np.asarray(torso[1], dtype=float)
             self.pose_source = "truth"
-        bpos, brot = self.kin.poses(q)
-        wpos = tp + bpos @ tr.T
-        wquat = np.array([rot_to_quat(tr @ r) for r in brot])
         est = frame.pose
         # the estimate has a height only from the first foot contact on (before it, the robot may be
         # dropping from the beam and the position is the start frame's origin)
@@ -204,15 +261,48 @@ class EstimatedRecorder:
         put("torso_quat", rot_to_quat(tr))
         put("torso_vel", self._yaw_r @ np.asarray(est.velocity, dtype=float))
         put("torso_angvel", tr @ np.asarray(frame.gyro, dtype=float))
-        put("com", (self.kin.masses @ wpos) / self.kin.masses.sum())
         put("fallen", 1.0 if fallen else 0.0)
-        put("body_pos", wpos)
-        put("body_quat", wquat)
+        # body_pos, body_quat and com: by fill_bodies(), for many rows at once (forward kinematics
+        # per cycle would cost more than the rest of the bridge); NaN until then
+        for f in ("com", "body_pos", "body_quat"):
+            put(f, np.nan)
         self.rows.append(row)
         return row
 
+    def fill_bodies(self, rows: np.ndarray) -> None:
+        """Every body's world pose and the centre of mass, in place, for rows made by add(): forward
+        kinematics from their joint angles, placed at their torso pose."""
+        if rows.shape[0] == 0:
+            return
+        lay = self.layout
+        nj, nb = len(self.model.joints), len(self.model.bodies)
+
+        def get(name: str) -> np.ndarray:
+            off, shape = lay[name]
+            return rows[:, off:off + math.prod(shape)].reshape((rows.shape[0],) + tuple(shape))
+
+        q = get("q").reshape(-1, nj)
+        tp = get("torso_pos").reshape(-1, 3)
+        tq = get("torso_quat").reshape(-1, 4)
+        w, x, y, z = tq[:, 0], tq[:, 1], tq[:, 2], tq[:, 3]
+        tr = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                       2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                       2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1).reshape(-1, 3, 3)
+        bpos, brot = self.kin.poses_batch(q)
+        wpos = tp[:, None, :] + np.einsum("nij,nbj->nbi", tr, bpos)
+        wquat = rot_to_quat_batch(tr[:, None] @ brot)
+        for name, v in (("body_pos", wpos), ("body_quat", wquat),
+                        ("com", (wpos * self.kin.masses[None, :, None]).sum(axis=1) / self.kin.masses.sum())):
+            off, shape = lay[name]
+            rows[:, off:off + math.prod(shape)] = v.reshape(rows.shape[0], -1)
+        del nb
+
     def frames(self) -> np.ndarray:
-        return np.array(self.rows) if self.rows else np.empty((0, self.n_out))
+        if not self.rows:
+            return np.empty((0, self.n_out))
+        out = np.array(self.rows)
+        self.fill_bodies(out)
+        return out
 
     def meta(self) -> dict[str, Any]:
         m = self.model

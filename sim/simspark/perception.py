@@ -200,3 +200,161 @@ def _atom_value(node: Node, f: Node) -> str:
 def decode_message(payload: bytes) -> Perception:
     """parse + decode one framed payload."""
     return decode(parse(payload))
+
+
+# ---------------------------------------------------------------------------------------------- fast path
+# The server prints every perception in one fixed shape (time, GS, GYR, ACC, HJ, FRP with single
+# spaces, fields in this order). decode_fast reads exactly that shape with one regex per top-level
+# expression and skips the others (See, hear, ...) by counting brackets. It returns None, and the
+# caller takes the strict path (parse + decode, which then names the problem), for anything else:
+# another field order or spacing, a duplicate, a byte or atom the strict parser refuses, a number
+# it would refuse, more than 16 KiB. So for every payload it returns either exactly what
+# decode(parse(payload)) returns, or None (tested on recorded and mutated messages, test_fuzz.py).
+_N = rb"([-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?)"
+_A = rb"([!-'*-~]+)"
+_TOP = re.compile(
+    rb"\((?:"
+    rb"HJ \(n " + _A + rb"\) \(ax " + _N + rb"\)\)"                                         # 1, 2
+    rb"|time \(now " + _N + rb"\)\)"                                                          # 3
+    rb"|FRP \(n " + _A + rb"\) \(c " + _N + b" " + _N + b" " + _N + rb"\) \(f " + _N + b" " + _N + b" " + _N + rb"\)\)"   # 4..10
+    rb"|GYR \(n " + _A + rb"\) \(rt " + _N + b" " + _N + b" " + _N + rb"\)\)"                # 11..14
+    rb"|ACC \(n " + _A + rb"\) \(a " + _N + b" " + _N + b" " + _N + rb"\)\)"                 # 15..18
+    rb"|GS((?: \([!-'*-~]+ [!-'*-~]+\))*)\)"                                                 # 19
+    rb"|" + _A + rb"[ ()]"                                                                   # 20: another predicate
+    rb")")
+_GS_ITEM = re.compile(rb" \(([!-'*-~]+) ([!-'*-~]+)\)")
+_BAD_BYTE = re.compile(rb"[^ -~\t\r\n]")
+_LONG_ATOM = re.compile(rb"[!-'*-~]{%d}" % (256 + 1))
+_BRACKET = re.compile(rb"[()]")
+_WS = b" \t\r\n"
+_KNOWN = frozenset({"time", "HJ", "GYR", "ACC", "FRP", "GS"})
+_FAST_MAX = 16 * 1024
+_GS_NUM = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?\Z")
+
+
+def _f(b: bytes) -> float:
+    v = float(b)
+    if not math.isfinite(v):
+        raise ValueError
+    return v
+
+
+def decode_fast(buf: bytes) -> Perception | None:
+    """The perception in the server's own shape, or None (then use decode(parse(buf)))."""
+    n = len(buf)
+    if n > _FAST_MAX or _BAD_BYTE.search(buf) is not None or _LONG_ATOM.search(buf) is not None:
+        return None
+    p = Perception(time=math.nan)
+    t: float | None = None
+    gyro = acc = None
+    joints, feet, skipped = p.joints, p.feet, p.skipped
+    pos = 0
+    match = _TOP.match
+    try:
+        while True:
+            while pos < n and buf[pos] in _WS:
+                pos += 1
+            if pos >= n:
+                break
+            m = match(buf, pos)
+            if m is None:
+                return None
+            k = m.lastindex
+            if k == 2:
+                name = m.group(1).decode()
+                if name in joints:
+                    return None
+                joints[name] = _f(m.group(2)) * DEG
+            elif k == 10:
+                name = m.group(4).decode()
+                if name in feet:
+                    return None
+                g = m.groups()
+                feet[name] = FootContact((_f(g[4]), _f(g[5]), _f(g[6])), (_f(g[7]), _f(g[8]), _f(g[9])))
+            elif k == 3:
+                if t is not None:
+                    return None
+                t = _f(m.group(3))
+            elif k == 14:
+                if gyro is not None:
+                    return None
+                g = m.groups()
+                gyro = (_f(g[11]) * DEG, _f(g[12]) * DEG, _f(g[13]) * DEG)
+            elif k == 18:
+                if acc is not None:
+                    return None
+                g = m.groups()
+                acc = (_f(g[15]) * 1.0, _f(g[16]) * 1.0, _f(g[17]) * 1.0)
+            elif k == 19:
+                gs = _gs_fast(m.group(19))
+                if gs is None:
+                    return None
+                p.game = gs
+            elif k == 20:
+                head = m.group(20).decode()
+                if head in _KNOWN:
+                    return None            # a known predicate in another shape: the strict path decides
+                end = _skip(buf, pos)
+                if end < 0:
+                    return None
+                skipped[head] = skipped.get(head, 0) + 1
+                if head not in IGNORED_PREDICATES:
+                    p.unknown += 1
+                pos = end
+                continue
+            else:
+                return None
+            pos = m.end()
+    except ValueError:
+        return None
+    if t is None:
+        return None
+    p.time, p.gyro, p.acc = t, gyro, acc
+    return p
+
+
+def _skip(buf: bytes, pos: int) -> int:
+    """End of the bracketed expression starting at buf[pos] == '(', or -1 (unbalanced, too deep)."""
+    depth = 0
+    for m in _BRACKET.finditer(buf, pos):
+        if buf[m.start()] == 0x28:
+            depth += 1
+            if depth > 16:
+                return -1
+        else:
+            depth -= 1
+            if depth == 0:
+                return m.end()
+    return -1
+
+
+def _gs_fast(body: bytes) -> GameState | None:
+    g = GameState()
+    seen = set()
+    for m in _GS_ITEM.finditer(body):
+        key, val = m.group(1).decode(), m.group(2).decode()
+        if key in seen:
+            return None
+        seen.add(key)
+        if key == "pm":
+            g.play_mode = val
+        elif key == "team":
+            g.team = val
+        elif key in ("t", "sl", "sr", "unum"):
+            if _GS_NUM.match(val) is None:
+                return None
+            v = float(val)
+            if not math.isfinite(v):
+                return None
+            if key == "t":
+                g.game_time = v
+            else:
+                if v != int(v):
+                    return None
+                if key == "sl":
+                    g.score_left = int(v)
+                elif key == "sr":
+                    g.score_right = int(v)
+                else:
+                    g.unum = int(v)
+    return g

@@ -337,6 +337,14 @@ class SimSparkWorld(DevicePlant):
         return self.sensors().torso_pos
 
     def record(self, recorder: Any | None) -> None:
+        """Attach a sim.record.Recorder; detaching (None) completes its rows: the bodies' poses are
+        computed for all rows at once (EstimatedRecorder.fill_bodies)."""
+        old = self._recorder
+        if old is not None and old is not recorder and self._est is not None:
+            blocks = list(getattr(old, "_blocks", []))
+            for i, b in enumerate(blocks):
+                used = old._used if i == len(blocks) - 1 else b.shape[0]
+                self._est.fill_bodies(b[:used])
         if recorder is not None:
             recorder._attach(self)
         self._recorder = recorder

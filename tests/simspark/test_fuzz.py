@@ -16,7 +16,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sim.simspark.perception import decode_message
+from sim.simspark.perception import decode_fast, decode_message
 from sim.simspark.sexp import FrameDecoder, FramingError, ParseError, encode_frame
 from tests.simspark.recordings import recorded_messages
 
@@ -57,13 +57,16 @@ payloads = st.one_of(st.binary(max_size=3000), protocol_junk, mutated_messages()
 
 
 def _check(payload: bytes) -> None:
+    fast = decode_fast(payload)       # the bridge's fast path: the strict result, or None (use the strict path)
     try:
         p = decode_message(payload)
     except ParseError as e:
         msg = str(e)
         assert msg and "\n" not in msg and msg.endswith(f"at offset {e.offset}")
         assert 0 <= e.offset <= len(payload)
+        assert fast is None, "the fast path accepted what the strict path refuses"
         return
+    assert fast is None or fast == p, "the fast path decoded differently"
     # whatever decodes is finite and in SI units
     assert math.isfinite(p.time)
     assert all(math.isfinite(v) for v in p.joints.values())
@@ -89,10 +92,28 @@ def test_parser_and_decoder_raise_only_parse_error_for_a_minute() -> None:
 
 
 def test_mutations_really_hit_the_decoder() -> None:
-    """The unmutated recordings decode; the fuzz strategies are not only feeding trivially bad input."""
+    """The unmutated recordings decode, by the fast path too; the fuzz strategies are not only feeding
+    trivially bad input."""
     for m in RECORDED:
         _check(m)
         assert decode_message(m).joints
+        assert decode_fast(m) == decode_message(m)
+
+
+def test_the_fast_path_takes_the_servers_own_shape_and_only_that() -> None:
+    from tests.simspark.fake_server import FakeServer
+    fs = FakeServer(mode="sync")     # generates perceptions in the recorded layout (See every 3rd cycle)
+    fs.beam = (0.0, 0.0, 0.0)        # standing: with FRP
+    msgs = [fs._perception(k).encode() for k in range(6)]
+    for m in RECORDED + msgs:
+        assert decode_fast(m) is not None
+    base = RECORDED[-1]
+    for other in (base.replace(b"(ax ", b"(ax  ", 1),                       # another spacing
+                  base.replace(b"(HJ (n hj1) (ax", b"(HJ (ax 0.00) (n hj1) (ax", 1),   # another field order
+                  base + b"(time (now 1.00))",                                # a duplicate
+                  base.replace(b"(ax 0.00)", b"(ax 1e999)", 1)):             # a number the strict path refuses
+        assert decode_fast(other) is None
+        _check(other)
 
 
 @settings(max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
