@@ -118,6 +118,7 @@ class DemoOptions:
     compare_open_loop: bool = True     # acceptance: also play the teacher open loop from each start
     sim: str = "ode"                   # where the walks run: ode, or simspark (learning stays on ode's test stand)
     server: dict = dataclasses.field(default_factory=dict)   # hil.run.RunConfig fields of the server (server_opts)
+    peer_timeout_s: float = 1.0        # a controller or simulator silent for this long ends a run (a loaded machine: more)
     min_speed: Optional[float] = None  # acceptance limits (default: MIN_SPEED / MAX_DRIFT_M, on the server issue 12's)
     max_drift: Optional[float] = None
     gif: bool = False
@@ -236,7 +237,7 @@ def _run_cfg(o: DemoOptions, on_server: bool = False, **kw: Any) -> Any:
     from hil.run import RunConfig
     srv = dict(o.server, sim="simspark", blend_in_s=0.0) if (on_server and o.sim == "simspark") else {}
     return RunConfig(bus=o.bus, port=o.port, group=o.group, teacher=o.teacher, settle_s=o.settle_s,
-                     progress=o.progress, world_options=world_options(o), **srv, **kw)
+                     progress=o.progress, world_options=world_options(o), peer_timeout_s=o.peer_timeout_s, **srv, **kw)
 
 
 def limits(o: DemoOptions) -> tuple[float, float]:
@@ -804,6 +805,9 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
     ap.add_argument("--port", type=int, default=43113, help="UDP port of the host-local bus (default 43113)")
     ap.add_argument("--gif", action="store_true", help="also write walk/run.gif")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ap.add_argument("--peer-timeout", type=float, default=1.0,
+                    help="a run ends with an error when the controller or the simulator is silent this long, s "
+                         "(default 1; more on a loaded machine)")
     ap.add_argument("--min-speed", type=float, default=None,
                     help=f"acceptance: slowest passing average speed, m/s (default {MIN_SPEED:g}; --sim simspark "
                          f"{SERVER_MIN_SPEED:g}, issue 12's)")
@@ -831,7 +835,11 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
                     soft_start=not args.hard_start, servo_kp=args.servo_kp,
                     # the open-loop comparison runs in our simulator: not what a walk on the server is compared with
                     compare_open_loop=not args.no_open_loop and args.sim == "ode",
-                    reflex=not args.no_reflex, sim=args.sim, min_speed=args.min_speed, max_drift=args.max_drift)
+                    reflex=not args.no_reflex, sim=args.sim, min_speed=args.min_speed, max_drift=args.max_drift,
+                    peer_timeout_s=args.peer_timeout)
+    if not 0 < o.peer_timeout_s <= 600:
+        print("hil demo: error: --peer-timeout must be in (0, 600] s", file=sys.stderr)
+        return 2
     if args.sim == "simspark":
         from hil.server_opts import run_fields
         o.server = {k: v for k, v in run_fields(args).items() if k != "sim"}
