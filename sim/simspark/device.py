@@ -172,7 +172,12 @@ class SimSparkDevice:
         if self._wake:
             self._wake = False
             cmds = {e: (v if abs(v) >= 1e-4 else math.copysign(1e-4, v)) for e, v in cmds.items()}
-        self.client.send(extra, *(format_expr(e, v) for e, v in cmds.items()), "(syn)")
+        # the effector names are the model's (joints.py) and the values finite (the servo clamps
+        # them): format_expr's checks are not needed every cycle, only its number format
+        for v in cmds.values():
+            if not math.isfinite(v):
+                raise SimSparkError(f"simspark: a servo command is not finite: {cmds}")
+        self.client.send(extra, "".join([f"({e} {v:.6f})" for e, v in cmds.items()]), "(syn)")
 
     def _probe(self) -> str:
         """Withhold the answer for probe_s and count the messages that still arrive."""

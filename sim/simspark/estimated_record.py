@@ -197,6 +197,7 @@ class EstimatedRecorder:
             o += math.prod(sizes[f][1])
         self.layout = frame_layout(nj, nb, offsets)
         self.n_out = o
+        self._slots = {f: off for f, (off, _) in self.layout.items()}
         self.rows: list[np.ndarray] = []
         self._fall_time: Optional[float] = None
         self._grounded = False
@@ -240,32 +241,48 @@ class EstimatedRecorder:
         if not fallen and self._grounded and (tp[2] < self.options.fall_height or tr[2, 2] < self._cos_tilt):
             self._fall_time = t
             fallen = True
-        row = np.zeros(self.n_out)
-
-        def put(name: str, v: Any) -> None:
-            off, shape = self.layout[name]
-            row[off:off + math.prod(shape)] = np.asarray(v, dtype=float).ravel()
-
-        put("time", t)
-        put("q", q)
-        put("dq", [frame.velocities[n] for n in names])
-        put("effort", np.full(len(names), np.nan))
-        put("target", targets if targets is not None else np.full(len(names), np.nan))
-        put("cmd", [cmd.get(n, np.nan) for n in names] if cmd is not None else np.full(len(names), np.nan))
-        put("gyro", frame.gyro)
-        put("acc", frame.acc)
-        put("foot_force", [frame.foot_force[f] for f in ("rf", "lf")])
-        put("foot_cop", [frame.foot_point[f] or (0.0, 0.0, 0.0) for f in ("rf", "lf")])
-        put("foot_n", [1.0 if frame.contact[f] else 0.0 for f in ("rf", "lf")])
-        put("torso_pos", tp)
-        put("torso_quat", rot_to_quat(tr))
-        put("torso_vel", self._yaw_r @ np.asarray(est.velocity, dtype=float))
-        put("torso_angvel", tr @ np.asarray(frame.gyro, dtype=float))
-        put("fallen", 1.0 if fallen else 0.0)
-        # body_pos, body_quat and com: by fill_bodies(), for many rows at once (forward kinematics
-        # per cycle would cost more than the rest of the bridge); NaN until then
-        for f in ("com", "body_pos", "body_quat"):
-            put(f, np.nan)
+        # one list in the layout's field order (time, q, dq, ..., body_quat), one array conversion:
+        # this runs every server cycle
+        nj = len(names)
+        nan = math.nan
+        sl = self._slots
+        vals: list[float] = [nan] * self.n_out
+        vals[sl["time"]] = t
+        o = sl["q"]
+        vals[o:o + nj] = q.tolist()
+        o = sl["dq"]
+        vals[o:o + nj] = [frame.velocities[n] for n in names]
+        if targets is not None:
+            o = sl["target"]
+            vals[o:o + nj] = [float(v) for v in targets]
+        if cmd is not None:
+            o = sl["cmd"]
+            vals[o:o + nj] = [cmd.get(n, nan) for n in names]
+        o = sl["gyro"]
+        vals[o:o + 3] = frame.gyro
+        o = sl["acc"]
+        vals[o:o + 3] = frame.acc
+        o = sl["foot_force"]
+        vals[o:o + 6] = [*frame.foot_force["rf"], *frame.foot_force["lf"]]
+        o = sl["foot_cop"]
+        vals[o:o + 6] = [*(frame.foot_point["rf"] or (0.0, 0.0, 0.0)), *(frame.foot_point["lf"] or (0.0, 0.0, 0.0))]
+        o = sl["foot_n"]
+        vals[o:o + 2] = [1.0 if frame.contact["rf"] else 0.0, 1.0 if frame.contact["lf"] else 0.0]
+        o = sl["torso_pos"]
+        vals[o:o + 3] = tp.tolist()
+        o = sl["torso_quat"]
+        vals[o:o + 4] = rot_to_quat(tr).tolist()
+        yr, v = self._yaw_r, est.velocity
+        o = sl["torso_vel"]
+        vals[o:o + 3] = [yr[k, 0] * v[0] + yr[k, 1] * v[1] + yr[k, 2] * v[2] for k in range(3)]
+        g = frame.gyro
+        o = sl["torso_angvel"]
+        vals[o:o + 3] = [tr[k, 0] * g[0] + tr[k, 1] * g[1] + tr[k, 2] * g[2] for k in range(3)]
+        vals[sl["fallen"]] = 1.0 if fallen else 0.0
+        # effort (the server reports no torque) stays NaN; body_pos, body_quat and com are filled by
+        # fill_bodies() for many rows at once (forward kinematics per cycle would cost more than the
+        # rest of the bridge)
+        row = np.array(vals)
         self.rows.append(row)
         return row
 

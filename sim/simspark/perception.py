@@ -232,11 +232,16 @@ _FAST_MAX = 16 * 1024
 _GS_NUM = re.compile(r"[-+]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][-+]?[0-9]+)?\Z")
 
 
-def _f(b: bytes) -> float:
-    v = float(b)
-    if not math.isfinite(v):
-        raise ValueError
-    return v
+_NAME_CACHE: dict[bytes, str] = {}
+
+
+def _name_of(b: bytes) -> str:
+    s = _NAME_CACHE.get(b)
+    if s is None:
+        s = b.decode()
+        if len(_NAME_CACHE) < 256:
+            _NAME_CACHE[b] = s
+    return s
 
 
 def decode_fast(buf: bytes) -> Perception | None:
@@ -248,66 +253,71 @@ def decode_fast(buf: bytes) -> Perception | None:
     t: float | None = None
     gyro = acc = None
     joints, feet, skipped = p.joints, p.feet, p.skipped
+    check = 0.0          # the sum of every number read: not finite iff one of them overflowed (1e999)
     pos = 0
     match = _TOP.match
-    try:
-        while True:
-            while pos < n and buf[pos] in _WS:
-                pos += 1
-            if pos >= n:
-                break
-            m = match(buf, pos)
-            if m is None:
+    while True:
+        while pos < n and buf[pos] in _WS:
+            pos += 1
+        if pos >= n:
+            break
+        m = match(buf, pos)
+        if m is None:
+            return None
+        k = m.lastindex
+        if k == 2:
+            name = _name_of(m[1])
+            if name in joints:
                 return None
-            k = m.lastindex
-            if k == 2:
-                name = m.group(1).decode()
-                if name in joints:
-                    return None
-                joints[name] = _f(m.group(2)) * DEG
-            elif k == 10:
-                name = m.group(4).decode()
-                if name in feet:
-                    return None
-                g = m.groups()
-                feet[name] = FootContact((_f(g[4]), _f(g[5]), _f(g[6])), (_f(g[7]), _f(g[8]), _f(g[9])))
-            elif k == 3:
-                if t is not None:
-                    return None
-                t = _f(m.group(3))
-            elif k == 14:
-                if gyro is not None:
-                    return None
-                g = m.groups()
-                gyro = (_f(g[11]) * DEG, _f(g[12]) * DEG, _f(g[13]) * DEG)
-            elif k == 18:
-                if acc is not None:
-                    return None
-                g = m.groups()
-                acc = (_f(g[15]) * 1.0, _f(g[16]) * 1.0, _f(g[17]) * 1.0)
-            elif k == 19:
-                gs = _gs_fast(m.group(19))
-                if gs is None:
-                    return None
-                p.game = gs
-            elif k == 20:
-                head = m.group(20).decode()
-                if head in _KNOWN:
-                    return None            # a known predicate in another shape: the strict path decides
-                end = _skip(buf, pos)
-                if end < 0:
-                    return None
-                skipped[head] = skipped.get(head, 0) + 1
-                if head not in IGNORED_PREDICATES:
-                    p.unknown += 1
-                pos = end
-                continue
-            else:
+            v = float(m[2])
+            check += v
+            joints[name] = v * DEG
+        elif k == 10:
+            name = _name_of(m[4])
+            if name in feet:
                 return None
-            pos = m.end()
-    except ValueError:
-        return None
-    if t is None:
+            c = (float(m[5]), float(m[6]), float(m[7]))
+            f = (float(m[8]), float(m[9]), float(m[10]))
+            check += c[0] + c[1] + c[2] + f[0] + f[1] + f[2]
+            feet[name] = FootContact(c, f)
+        elif k == 3:
+            if t is not None:
+                return None
+            t = float(m[3])
+            check += t
+        elif k == 14:
+            if gyro is not None:
+                return None
+            g = (float(m[12]), float(m[13]), float(m[14]))
+            check += g[0] + g[1] + g[2]
+            gyro = (g[0] * DEG, g[1] * DEG, g[2] * DEG)
+        elif k == 18:
+            if acc is not None:
+                return None
+            a = (float(m[16]) * 1.0, float(m[17]) * 1.0, float(m[18]) * 1.0)
+            check += a[0] + a[1] + a[2]
+            acc = a
+        elif k == 19:
+            gs = _gs_fast(m[19])
+            if gs is None:
+                return None
+            p.game = gs
+        elif k == 20:
+            head = _name_of(m[20])
+            if head in _KNOWN:
+                return None            # a known predicate in another shape: the strict path decides
+            end = _skip(buf, pos)
+            if end < 0:
+                return None
+            skipped[head] = skipped.get(head, 0) + 1
+            if head not in IGNORED_PREDICATES:
+                p.unknown += 1
+            pos = end
+            continue
+        else:
+            return None
+        pos = m.end()
+    if t is None or not math.isfinite(check):
         return None
     p.time, p.gyro, p.acc = t, gyro, acc
     return p
