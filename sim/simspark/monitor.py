@@ -157,6 +157,9 @@ def index_full_scene(payload: bytes) -> tuple[SceneIndex, dict[str, str]]:
     return idx, env
 
 
+_SLT_PIECE = re.compile(rb"(?: TRF)? \(SLT ((?:[-+0-9.eE]+ ){15}[-+0-9.eE]+)\)")
+
+
 def read_delta(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[float, ...]], dict[str, str]]:
     """Fast path for a delta: the SLTs present for the chain's transforms, and the header's items.
     Raises ParseError when the delta does not have the full scene's shape."""
@@ -169,26 +172,22 @@ def read_delta(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[float, 
     env = {m.group(1).decode(): m.group(2).decode() for m in _ENV_ITEM.finditer(payload, 0, head_end)}
     found: dict[int, tuple[float, ...]] = {}
     if idx.chain:
-        want = set(idx.chain)
-        last = idx.chain[-1]
-        pos = head_end
-        for k in range(last + 1):
-            pos = payload.find(_ND, pos)
-            if pos < 0:
-                raise ParseError(f"delta ends before node {k}", len(payload))
-            if k in want:
-                m = _SLT_AT.match(payload, pos)
-                if m is None and payload.startswith((b"(nd (SLT", b"(nd TRF (SLT"), pos):
-                    raise ParseError("SLT: not 16 numbers", pos)
-                if m is not None:
-                    vals = m.group(1).split()
-                    try:
-                        found[k] = tuple(float(v) for v in vals)
-                    except ValueError:
-                        raise ParseError("SLT: not a number", pos) from None
-                    if not all(math.isfinite(v) for v in found[k]):
-                        raise ParseError("SLT: not finite", pos)
-            pos += 3
+        # pieces[k + 1] is what follows the k-th "(nd" (one C-level split, not a search per node)
+        pieces = payload[head_end:].split(_ND, idx.chain[-1] + 1)
+        for k in idx.chain:
+            piece = pieces[k + 1]
+            m = _SLT_PIECE.match(piece)
+            if m is None:
+                if piece.startswith((b" (SLT", b" TRF (SLT")):
+                    raise ParseError("SLT: not 16 numbers", head_end)
+                continue
+            try:
+                vals = tuple(float(v) for v in m.group(1).split())
+            except ValueError:
+                raise ParseError("SLT: not a number", head_end) from None
+            if not math.isfinite(sum(vals)):
+                raise ParseError("SLT: not finite", head_end)
+            found[k] = vals
     return found, env
 
 
@@ -222,16 +221,19 @@ def read_delta_strict(payload: bytes, idx: SceneIndex) -> tuple[dict[int, tuple[
 
 def compose(chain: tuple[int, ...], local: dict[int, tuple[float, ...]]) -> tuple[tuple[float, float, float], tuple[float, ...]]:
     """World pose of the chain's last transform: the product of the column-major 4x4 locals."""
-    r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]   # row-major 3x3
-    t = [0.0, 0.0, 0.0]
+    r0, r1, r2, r3, r4, r5, r6, r7, r8 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0   # row-major 3x3
+    t0 = t1 = t2 = 0.0
     for k in chain:
         m = local[k]
         # column-major: element (row i, col j) = m[4 j + i]; translation m[12..14]
-        lr = (m[0], m[4], m[8], m[1], m[5], m[9], m[2], m[6], m[10])
-        lt = (m[12], m[13], m[14])
-        t = [t[i] + r[3 * i] * lt[0] + r[3 * i + 1] * lt[1] + r[3 * i + 2] * lt[2] for i in range(3)]
-        r = [sum(r[3 * i + q] * lr[3 * q + j] for q in range(3)) for i in range(3) for j in range(3)]
-    return (t[0], t[1], t[2]), tuple(r)
+        a0, a1, a2, a3, a4, a5, a6, a7, a8 = m[0], m[4], m[8], m[1], m[5], m[9], m[2], m[6], m[10]
+        x, y, z = m[12], m[13], m[14]
+        t0, t1, t2 = (t0 + r0 * x + r1 * y + r2 * z, t1 + r3 * x + r4 * y + r5 * z, t2 + r6 * x + r7 * y + r8 * z)
+        r0, r1, r2, r3, r4, r5, r6, r7, r8 = (
+            r0 * a0 + r1 * a3 + r2 * a6, r0 * a1 + r1 * a4 + r2 * a7, r0 * a2 + r1 * a5 + r2 * a8,
+            r3 * a0 + r4 * a3 + r5 * a6, r3 * a1 + r4 * a4 + r5 * a7, r3 * a2 + r4 * a5 + r5 * a8,
+            r6 * a0 + r7 * a3 + r8 * a6, r6 * a1 + r7 * a4 + r8 * a7, r6 * a2 + r7 * a5 + r8 * a8)
+    return (t0, t1, t2), (r0, r1, r2, r3, r4, r5, r6, r7, r8)
 
 
 class MonitorClient:
