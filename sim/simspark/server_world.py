@@ -145,7 +145,11 @@ class SimSparkWorld(DevicePlant):
         self._est = EstimatedRecorder(place, model=self.model, options=self.options)
         try:
             if self.monitor is not None:
-                self.monitor.connect()
+                try:
+                    self.monitor.connect()
+                except MonitorError as e:
+                    raise MonitorError(f"{e} (the server's monitor port gives the ground truth; without it: "
+                                       "--no-monitor, the pose estimate alone)") from None
             self._frame = self.device.start()
             if self.monitor is not None:
                 self._place(place)
