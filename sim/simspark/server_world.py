@@ -145,6 +145,9 @@ class SimSparkWorld(DevicePlant):
         self._est = EstimatedRecorder(place, model=self.model, options=self.options)
         try:
             if self.monitor is not None:
+                client = getattr(self.device, "client", None)
+                if client is not None:
+                    client.connect()       # the agent port first: no server at all is reported as such
                 try:
                     self.monitor.connect()
                 except MonitorError as e:
