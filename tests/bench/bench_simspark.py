@@ -63,10 +63,11 @@ def decode_costs() -> None:
         msg = rec[key]
         for how, fn in (("strict", lambda m: decode(parse(m))), ("fast", decode_fast)):
             n = 2000
-            t = time.perf_counter()
+            t = time.process_time()       # CPU time: the machine is shared
             for _ in range(n):
                 fn(msg)
-            report(f"simspark_decode_{how}_{name}", (time.perf_counter() - t) / n * 1e6, f"us ({len(msg)} B message)")
+            report(f"simspark_decode_{how}_{name}", (time.process_time() - t) / n * 1e6,
+                   f"us CPU ({len(msg)} B message)")
 
 
 def fake_server_rate() -> None:
