@@ -102,6 +102,11 @@ def gone(pid: int) -> bool:
 
 
 def error_lines(stderr: str) -> list[str]:
+    """The launcher's stderr lines; the scratch folder a failed start keeps (named in its message) is removed."""
+    import re
+    import shutil
+    for m in re.finditer(r"\(log (/\S+)/server\.log\)", stderr):
+        shutil.rmtree(m.group(1), ignore_errors=True)
     return [ln for ln in stderr.splitlines() if ln.strip()]
 
 
