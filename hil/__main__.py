@@ -26,6 +26,7 @@ import can
 from hil.firmware import FW_BIN, FirmwareError
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
+from hil.server_opts import add_server_arguments, enter_server_namespace, run_fields
 
 
 def _commands(specs: list[str]) -> dict[int, list[tuple[int, int]]]:
@@ -98,6 +99,11 @@ def _parser() -> argparse.ArgumentParser:
                    help="--sim simspark: the server's timing (default auto: probed after start-up)")
     r.add_argument("--server-timeout", type=float, default=2.0,
                    help="--sim simspark: no message from the server for this long ends the run, s (default 2)")
+    add_server_arguments(r)
+    r.add_argument("--blend", type=float, default=None, metavar="S",
+                   help="play/learn: settle standing and blend into the teacher over S s (default: the teacher's "
+                        "ramp with --sim simspark, where its first posture can tip the robot over; 0 with ode: "
+                        "settle in the teacher's first posture)")
     r.add_argument("--kill-firmware-at-tick", type=int, metavar="K",
                    help="fault injection: signal the firmware process just before tick K")
     r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
@@ -118,6 +124,11 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
+    try:
+        enter_server_namespace(a, argv)
+    except RuntimeError as e:
+        print(f"hil{'' if a.cmd == 'run' else ' ' + a.cmd}: error: {e}", file=sys.stderr)
+        return 2
     if a.cmd in ("demo", "acceptance"):
         from hil import demo
         return demo.main(a, acceptance=a.cmd == "acceptance")
@@ -154,8 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                     kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
                     external_controller=a.external_controller,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
-                    sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
-                    server_timeout_s=a.server_timeout, extra=extra)
+                    server_mode=a.server_mode, blend_in_s=a.blend, extra=extra, **run_fields(a))
     try:
         res = run_hil(cfg)
     except FirmwareError as e:
