@@ -176,8 +176,10 @@ static int read_value(rbuf_t *r, value_t *v)
         r->at += w;
         sign = (uint64_t)1u << (8u * w - 1u);
         v->type = V_INT;
-        /* sign-extend without implementation-defined conversions */
-        v->i = (u & sign) ? -(int64_t)((~u & (sign - 1u)) + 1u) : (int64_t)u;
+        /* sign-extend without implementation-defined conversions or overflow: a negative value
+         * is -(~u & (sign - 1)) - 1, whose magnitude before the final -1 is at most INT64_MAX
+         * (negating the full magnitude 2^63 of int64 -2^63 would overflow) */
+        v->i = (u & sign) ? -(int64_t)(~u & (sign - 1u)) - 1 : (int64_t)u;
         return UDPW_OK;
     }
     case 0xCAu: case 0xCBu: {
