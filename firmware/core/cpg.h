@@ -98,8 +98,24 @@ extern "C" {
 #define CPG_E_LIMITS (-5)    /* a joint limit with lo > hi */
 #define CPG_E_PARAM (-6)     /* a gain, tau1 or schedule parameter out of range */
 #define CPG_E_STATE (-7)     /* command not valid in the current mode */
-#define CPG_E_BLOB (-8)      /* cpg_import: bad magic/version/checksum or other configuration */
+#define CPG_E_BLOB (-8)      /* cpg_import: not a parameter blob (bad magic) */
 #define CPG_E_LAYOUT (-9)    /* unknown layout */
+/* cpg_import refusals, one reason each (cpg_strerror() says it in words; the bounds are derived
+ * in cpg.c, "export / import"): */
+#define CPG_E_BLOB_VERSION (-10)   /* another format version */
+#define CPG_E_BLOB_CHECKSUM (-11)  /* the Fletcher-32 does not match: corrupt */
+#define CPG_E_BLOB_LAYOUT (-12)    /* learned with the other layout */
+#define CPG_E_BLOB_JOINTS (-13)    /* learned for another number of joints */
+#define CPG_E_BLOB_HARMONICS (-14) /* learned with another number of readout harmonics */
+#define CPG_E_BLOB_STEP (-15)      /* learned with another oscillator sub-step */
+#define CPG_E_BLOB_UNUSED (-16)    /* reserved bytes or entries the layout does not use are not zero */
+#define CPG_E_BLOB_TAU (-17)       /* an oscillator's tau1 = dt / h is outside 0.005..4 s or h > 1/2 */
+#define CPG_E_BLOB_STATE (-18)     /* an oscillator state outside the bounds its arithmetic needs */
+#define CPG_E_BLOB_PERIOD (-19)    /* period missing, shorter than two ticks, or not the one of its tau1 */
+#define CPG_E_BLOB_CROSSING (-20)  /* the crossing detector's state disagrees with the period/phase */
+#define CPG_E_BLOB_PHASE (-21)     /* the readout phase is off the unit circle */
+#define CPG_E_BLOB_PATTERN (-22)   /* readout weights beyond the bound that keeps the readout in Q range */
+#define CPG_E_BLOB_RANGE (-23)     /* a readout would swing far beyond its joint's limits */
 
 typedef enum {
     CPG_MODE_IDLE = 0,     /* not running; outputs hold */
@@ -170,9 +186,10 @@ typedef struct {
 
 /* Learned parameters: plain data (1628 bytes with 22 joints), no pointers, no padding, safe to
  * store and load (bus commands); byte order is the target's (little-endian on x86-64 and
- * Cortex-M). Two-layer uses osc[0] (the generator) and pattern[0..n_joints-1]; per-joint uses
- * osc[0..n_joints-1]; unused entries are zero. `check` is a Fletcher-32 over all bytes before
- * it. */
+ * Cortex-M). Two-layer uses osc[0] (the generator; osc[1..n_joints-1] hold the idle oscillators'
+ * states as they are) and pattern[0..n_joints-1]; per-joint uses osc[0..n_joints-1], no patterns,
+ * phase 1 + 0i, since_q16 0; every entry from n_joints on is zero, and so is every readout
+ * weight beyond harmonic n_harmonics. `check` is a Fletcher-32 over all bytes before it. */
 #define CPG_PARAMS_MAGIC 0x31475043u /* "CPG1" little-endian */
 #define CPG_PARAMS_VERSION 1u
 typedef struct {
@@ -267,9 +284,18 @@ void cpg_get_status(const cpg_t *c, cpg_status_t *s);
 /* Per-joint layout: the status figures of oscillator j (two-layer: j ignored, generator). */
 int cpg_get_joint_status(const cpg_t *c, unsigned j, cpg_status_t *s);
 int cpg_export(const cpg_t *c, cpg_params_t *p);
-/* Loads learned parameters into an initialised c (same layout, joints, harmonics, sub-step);
- * the mode becomes IDLE; cpg_free_run() then plays them. */
+/* Checks a blob against an initialised c without touching either: the header, the checksum, the
+ * configuration it was learned with (layout, joints, harmonics, sub-step) and every field against
+ * the invariants the core relies on (cpg.c, "export / import"). Returns CPG_OK or the first
+ * reason found (a CPG_E_BLOB* code); *index (if not NULL) is set to the oscillator or joint the
+ * reason is about, or -1. */
+int cpg_check_params(const cpg_t *c, const cpg_params_t *p, int *index);
+/* Loads learned parameters into an initialised c after cpg_check_params(); the mode becomes
+ * IDLE; cpg_free_run() then plays them. On refusal (its code) c is untouched. */
 int cpg_import(cpg_t *c, const cpg_params_t *p);
+/* Every CPG_OK / CPG_E_* code in words (one line, no trailing period); "unknown error code" for
+ * any other value. Never NULL. */
+const char *cpg_strerror(int rc);
 
 #ifdef __cplusplus
 }

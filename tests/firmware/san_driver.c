@@ -113,7 +113,7 @@ static double walk_run(unsigned n_joints, double freq, uint32_t tick_us, uint16_
         if (failures) break;
     }
     ((uint8_t *)&p)[40] ^= 0x01u;
-    CHECK(cpg_import(&cpg2, &p) == CPG_E_BLOB, "corrupted blob accepted");
+    CHECK(cpg_import(&cpg2, &p) == CPG_E_BLOB_CHECKSUM, "corrupted blob accepted");
     cpg_get_status(&cpg, &st);
     printf("walk %u joints %.1f Hz tick %u us / %u: teacher off at %.2f s, overflow %u\n", n_joints, freq,
            (unsigned)tick_us, (unsigned)substeps, t_off, (unsigned)st.overflow);

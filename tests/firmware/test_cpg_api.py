@@ -179,15 +179,16 @@ def test_export_import_round_trip(core):
     # corrupted or mismatched blobs are refused and leave the target alone
     raw = ffi.buffer(p)
     good = bytes(raw)
-    for i in (0, 20, 100, len(raw) - 5):
+    for i, err in ((0, lib.CPG_E_BLOB), (20, lib.CPG_E_BLOB_CHECKSUM), (100, lib.CPG_E_BLOB_CHECKSUM),
+                   (len(raw) - 5, lib.CPG_E_BLOB_CHECKSUM)):
         raw[:] = good
         raw[i] = bytes([good[i] ^ 0x10])
-        assert lib.cpg_import(b, p) == lib.CPG_E_BLOB
+        assert lib.cpg_import(b, p) == err
     raw[:] = good
     cfg5 = fresh(core, 5)
     d = ffi.new("cpg_t *")
     assert lib.cpg_init(d, cfg5) == 0
-    assert lib.cpg_import(d, p) == lib.CPG_E_BLOB
+    assert lib.cpg_import(d, p) == lib.CPG_E_BLOB_JOINTS
     assert lib.cpg_import(ffi.NULL, p) == lib.CPG_E_NULL
 
 
