@@ -20,7 +20,6 @@
  */
 #define _GNU_SOURCE
 #include <errno.h>
-#include <fcntl.h>
 #include <getopt.h>
 #include <limits.h>
 #include <poll.h>
@@ -29,12 +28,12 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
 #include "ctrl_app.h"
 #include "host_bus.h"
+#include "host_nv.h"
 #include "port.h"
 #include "proto.h"
 
@@ -51,6 +50,7 @@ static void on_signal(int sig) { g_stop = sig; }
 typedef struct {
     host_bus_t bus;
     const char *nv_dir;
+    const ctrl_t *ctrl; /* a parameter file is checked against its CPG when read */
     int verbose;
     uint64_t tick_no; /* for log lines */
     uint32_t tx_fail_logged;
@@ -108,79 +108,70 @@ static void port_log(void *user, int level, const char *event, int32_t a, int32_
         (long)a, (long)b);
 }
 
-static int nv_path(const host_t *h, unsigned slot, char *buf, size_t n, const char *suffix)
-{
-    int k = snprintf(buf, n, "%s/cpg_params_%u.bin%s", h->nv_dir, slot, suffix);
-    return k > 0 && (size_t)k < n ? 0 : -1;
-}
-
-/* atomic store: write a temporary file, fsync, rename over the old one */
+/* atomic store: a temporary file, fsync, rename over the old one (host_nv.c) */
 static int port_nv_write(void *user, unsigned slot, const uint8_t *data, uint32_t len)
 {
     host_t *h = (host_t *)user;
-    char tmp[PATH_MAX], dst[PATH_MAX];
-    size_t off = 0u;
-    int fd;
+    char dst[PATH_MAX], err[PATH_MAX + 200];
     if (h->nv_dir == NULL)
         return PORT_E_NOSTORE;
-    if (slot > 3u || nv_path(h, slot, dst, sizeof dst, "") < 0 ||
-        nv_path(h, slot, tmp, sizeof tmp, ".tmp") < 0)
+    if (slot > 3u || host_nv_path(h->nv_dir, slot, "", dst, sizeof dst) != HOST_NV_OK)
         return PORT_E_IO;
-    fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd < 0) {
-        say("error", "store: cannot create %s: %s", tmp, strerror(errno));
-        return PORT_E_IO;
-    }
-    while (off < len) {
-        ssize_t w = write(fd, data + off, len - off);
-        if (w <= 0) {
-            say("error", "store: cannot write %s: %s", tmp, strerror(errno));
-            close(fd);
-            unlink(tmp);
-            return PORT_E_IO;
-        }
-        off += (size_t)w;
-    }
-    if (fsync(fd) < 0 || close(fd) < 0 || rename(tmp, dst) < 0) {
-        say("error", "store: cannot commit %s: %s", dst, strerror(errno));
-        unlink(tmp);
+    if (host_nv_write_file(dst, data, len, err, sizeof err) != HOST_NV_OK) {
+        say("error", "store: %s", err);
         return PORT_E_IO;
     }
     say("info", "stored learned parameters in %s (%u bytes)", dst, (unsigned)len);
     return PORT_OK;
 }
 
+/* Reads slot's file and checks its contents against the controller (cpg_check_params, so the
+ * reason is said in words with the file's name): one line `load: FILE: reason` on refusal.
+ * Returns PORT_OK, PORT_E_IO/PORT_E_SIZE (the file), or the CPG_E_BLOB* reason (below every
+ * PORT_E_* code, so the application's log tells them apart). */
+static int load_file(const host_t *h, unsigned slot, uint8_t *data, uint32_t len, const char *who)
+{
+    char src[PATH_MAX], err[PATH_MAX + 200];
+    int rc;
+    if (host_nv_path(h->nv_dir, slot, "", src, sizeof src) != HOST_NV_OK) {
+        say("error", "%s: the path of slot %u under %s is too long", who, slot, h->nv_dir);
+        return PORT_E_IO;
+    }
+    rc = host_nv_read_file(src, data, len, err, sizeof err);
+    if (rc != HOST_NV_OK) {
+        say("error", "%s: %s", who, err);
+        return rc == HOST_NV_E_SIZE ? PORT_E_SIZE : PORT_E_IO;
+    }
+    if (h->ctrl != NULL && len == (uint32_t)sizeof(cpg_params_t)) {
+        static cpg_params_t p; /* aligned copy; static: 1.6 kB off the stack */
+        int index;
+        memcpy(&p, data, sizeof p);
+        rc = cpg_check_params(&h->ctrl->cpg, &p, &index);
+        if (rc != CPG_OK) {
+            const char *name = NULL;
+            char where[64] = "";
+            if (index >= 0 && (rc == CPG_E_BLOB_PATTERN || rc == CPG_E_BLOB_RANGE))
+                name = proto_joint_name(h->ctrl->cfg.joint[index]);
+            if (name != NULL)
+                snprintf(where, sizeof where, " (joint %s)", name);
+            else if (index >= 0)
+                snprintf(where, sizeof where, " (%s %d)",
+                         rc == CPG_E_BLOB_UNUSED ? "entry" : "oscillator", index);
+            say("error", "%s: %s: refused: %s%s", who, src, cpg_strerror(rc), where);
+            return rc;
+        }
+    }
+    return PORT_OK;
+}
+
 static int port_nv_read(void *user, unsigned slot, uint8_t *data, uint32_t len)
 {
     host_t *h = (host_t *)user;
-    char src[PATH_MAX];
-    struct stat st;
-    size_t off = 0u;
-    int fd;
     if (h->nv_dir == NULL)
         return PORT_E_NOSTORE;
-    if (slot > 3u || nv_path(h, slot, src, sizeof src, "") < 0)
+    if (slot > 3u)
         return PORT_E_IO;
-    fd = open(src, O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-        say("error", "load: cannot open %s: %s", src, strerror(errno));
-        return PORT_E_IO;
-    }
-    if (fstat(fd, &st) < 0 || st.st_size != (off_t)len) {
-        say("error", "load: %s has %lld bytes, expected %u", src, (long long)st.st_size, (unsigned)len);
-        close(fd);
-        return PORT_E_SIZE;
-    }
-    while (off < len) {
-        ssize_t r = read(fd, data + off, len - off);
-        if (r <= 0) {
-            close(fd);
-            return PORT_E_IO;
-        }
-        off += (size_t)r;
-    }
-    close(fd);
-    return PORT_OK;
+    return load_file(h, slot, data, len, "load");
 }
 
 /* ---- options ---- */
@@ -695,12 +686,19 @@ int main(int argc, char **argv)
         say("error", "controller configuration refused (code %d): check --joints/--tick-ms/--layout", rc);
         return EXIT_USAGE;
     }
+    host.ctrl = &ctrl;
     if (o.learn && ctrl_command(&ctrl, PROTO_CMD_LEARN, 0u) != CTRL_OK)
         return EXIT_USAGE;
-    if (o.load_slot >= 0 && (ctrl_command(&ctrl, PROTO_CMD_LOAD, (uint8_t)o.load_slot) != CTRL_OK ||
-                             ctrl_command(&ctrl, PROTO_CMD_FREE_RUN, 0u) != CTRL_OK)) {
-        say("error", "cannot load learned parameters from slot %d of %s", o.load_slot, o.nv_dir);
-        return EXIT_USAGE;
+    if (o.load_slot >= 0) {
+        /* checked here first, so a refusal is the one line that says why (and nothing else) */
+        if (load_file(&host, (unsigned)o.load_slot, (uint8_t *)&ctrl.params, (uint32_t)sizeof ctrl.params,
+                      "option --load") != PORT_OK)
+            return EXIT_USAGE;
+        if (ctrl_command(&ctrl, PROTO_CMD_LOAD, (uint8_t)o.load_slot) != CTRL_OK ||
+            ctrl_command(&ctrl, PROTO_CMD_FREE_RUN, 0u) != CTRL_OK) {
+            say("error", "option --load: cannot load learned parameters from slot %d of %s", o.load_slot, o.nv_dir);
+            return EXIT_USAGE;
+        }
     }
     rc = o.bus_kind == HOST_BUS_UDP ? host_bus_open_udp(&host.bus, o.channel, o.udp_port, err, sizeof err)
                                     : host_bus_open_socketcan(&host.bus, o.channel, err, sizeof err);
