@@ -3,7 +3,7 @@ TARGET ?= host
 PY     := .venv/bin/python
 BOOT   := bash .ci/bootstrap.sh
 
-.PHONY: all setup firmware test bench demo clean hil
+.PHONY: all setup firmware test bench demo clean hil fuzz
 all: firmware
 
 setup:
@@ -15,6 +15,13 @@ firmware: setup
 test: setup
 	$(MAKE) -C firmware TARGET=host
 	$(PY) -m pytest tests
+
+# long random fuzz campaigns, FUZZ_SECONDS per target (all, or FUZZ_TARGETS="a b"); finds are
+# written to build/fuzz/finds/<target>/, never into tests/fuzz (tests/fuzz/README.md)
+FUZZ_SECONDS ?= 300
+FUZZ_TARGETS ?=
+fuzz: setup
+	$(PY) -m tests.fuzz campaign --seconds $(FUZZ_SECONDS) $(FUZZ_TARGETS)
 
 bench: setup
 	$(MAKE) -C firmware TARGET=host

@@ -11,7 +11,9 @@ APT_PACKAGES=(
   libode-dev            # the simulator's physics engine (double precision, 0.16.2 on bookworm)
   libeigen3-dev         # the double-precision reference model in tests/
   valgrind              # deterministic instruction counts in make bench
-  clang                 # libFuzzer for the frame decoder
+  clang libclang-rt-dev # libFuzzer + ASan/UBSan for tests/fuzz: the runtime (libclang-rt-14-dev on
+                        # bookworm, named without the version like clang) is only recommended by
+                        # clang's packages, and without it -fsanitize=fuzzer does not link
   gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm   # Cortex-M targets under QEMU
   qemu-system-x86 linux-image-amd64 busybox-static            # a guest kernel with vcan for SocketCAN tests
 )

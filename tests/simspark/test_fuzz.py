@@ -1,16 +1,16 @@
-"""Fuzzing the parser, the decoder and the framing (hypothesis): only ParseError, never anything else.
+"""Property tests of the parser, the decoder and the framing (hypothesis, derandomized: the same
+examples every run): only ParseError / FramingError, never anything else.
 
-The parser test runs rounds of hypothesis examples until CPGWALK_FUZZ_SECONDS (default 60) of wall
-time have passed: random bytes, printable junk in the protocol's alphabet, and recorded messages
-mutated by flips, insertions, deletions, duplications, truncations, paren swaps and number edits.
-The parser has no recursion and bounded work per byte, so it cannot hang; a hang would show as this
-test never finishing.
+Random bytes, printable junk in the protocol's alphabet, and recorded messages mutated by flips,
+insertions, deletions, duplications, truncations, paren swaps and number edits. The long,
+coverage-guided random search over the same code is the atheris targets tests/fuzz/sexp and
+tests/fuzz/perception (bounded in make test, long in make fuzz: tests/fuzz/README.md). The parser
+has no recursion and bounded work per byte, so it cannot hang; a hang would show as this test
+never finishing.
 """
 from __future__ import annotations
 
 import math
-import os
-import time
 
 import pytest
 from hypothesis import HealthCheck, given, settings
@@ -20,7 +20,6 @@ from sim.simspark.perception import decode_message
 from sim.simspark.sexp import FrameDecoder, FramingError, ParseError, encode_frame
 from tests.simspark.recordings import recorded_messages
 
-FUZZ_SECONDS = float(os.environ.get("CPGWALK_FUZZ_SECONDS", "60"))
 RECORDED = [recorded_messages()[k] for k in sorted(recorded_messages())]
 SNIPPETS = [b"(", b")", b"((", b"))", b" ", b"\x00", b"\xff", b"-", b".", b"e9", b"nan", b"(HJ (n hj1) (ax ",
             b"(time (now ", b"(FRP (n rf) (c 0 0 0) (f ", b"(See ", b"1e400", b"_", b"\n", b"(" * 40]
@@ -71,21 +70,11 @@ def _check(payload: bytes) -> None:
         assert vec is None or all(math.isfinite(v) for v in vec)
 
 
-@settings(max_examples=400, deadline=None, database=None,
+@settings(max_examples=1000, deadline=None, database=None, derandomize=True,
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])
 @given(payload=payloads)
-def _fuzz_round(payload: bytes) -> None:
+def test_parser_and_decoder_raise_only_parse_error(payload: bytes) -> None:
     _check(payload)
-
-
-@pytest.mark.slow
-def test_parser_and_decoder_raise_only_parse_error_for_a_minute() -> None:
-    start = time.monotonic()
-    rounds = 0
-    while rounds == 0 or time.monotonic() - start < FUZZ_SECONDS:
-        _fuzz_round()
-        rounds += 1
-    print(f"fuzz: {rounds} rounds of up to 400 examples in {time.monotonic() - start:.0f} s")
 
 
 def test_mutations_really_hit_the_decoder() -> None:
@@ -95,7 +84,7 @@ def test_mutations_really_hit_the_decoder() -> None:
         assert decode_message(m).joints
 
 
-@settings(max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=300, deadline=None, database=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 @given(frames=st.lists(st.one_of(st.binary(max_size=200), mutated_messages()), max_size=5),
        junk=st.binary(max_size=12), chunk=st.integers(1, 700))
 def test_framing_of_any_stream_gives_frames_or_framing_error(frames: list[bytes], junk: bytes, chunk: int) -> None:

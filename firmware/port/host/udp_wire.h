@@ -7,7 +7,7 @@
  * The encoder writes exactly these 11 keys (python-can turns the map into can.Message keyword
  * arguments, so no other key may appear). The decoder reads a bounded subset of msgpack (maps of
  * at most 16 scalar entries; nil, bool, ints, floats, str, bin; no nesting) and refuses anything
- * else. Pure functions, no allocation: fuzzed by tests/bus/fuzz_decoders.c.
+ * else. Pure functions, no allocation: fuzzed by tests/fuzz/udp_wire.
  */
 #ifndef UDP_WIRE_H
 #define UDP_WIRE_H
