@@ -101,9 +101,16 @@ def pick_rhythm_joint(teacher: Teacher) -> int:
     return int(np.argmax(np.hypot(coef[1], coef[2])))
 
 
+def cpg_reason(rc: int) -> str:
+    """The core's reason for a return code in words, with the code's name: 'a gain, ... (CPG_E_PARAM)'."""
+    from teachers.firmware import load
+    ffi, lib = load()
+    return f"{ffi.string(lib.cpg_strerror(rc)).decode()} ({CPG_ERRORS.get(rc, rc)})"
+
+
 def _check(rc: int, what: str) -> int:
     if rc < 0:
-        raise LearnError(f"learn: {what} failed: {CPG_ERRORS.get(rc, rc)}", 4)
+        raise LearnError(f"learn: {what} failed: {cpg_reason(rc)}", 4)
     return rc
 
 
@@ -144,7 +151,7 @@ class Controller:
                 hint = f" (tick {opts.tick_ms:g} ms = {tick_us} us in {cfg.substeps} sub-steps: the core takes 1000..100000 us, divisible by the sub-steps)"
             elif rc == -3:
                 hint = f" ({cfg.n_harmonics} harmonics)"
-            raise LearnError(f"learn: cpg_init failed: {CPG_ERRORS.get(rc, rc)}{hint}", 2 if rc in (-3, -4) else 4)
+            raise LearnError(f"learn: cpg_init failed: {cpg_reason(rc)}{hint}", 2 if rc in (-3, -4) else 4)
         _check(lib.cpg_learn(self.c), "cpg_learn")
         self.status = ffi.new("cpg_status_t *")
         self.out = np.zeros(n, dtype=np.int32)
