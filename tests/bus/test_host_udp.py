@@ -255,6 +255,14 @@ def test_store_and_load_parameters(tmp_path: Any) -> None:
     blob = tmp_path / "cpg_params_1.bin"
     assert blob.exists() and blob.stat().st_size > 100 and summ["commands_failed"] == 0
     assert not list(tmp_path.glob("*.tmp"))
+    # stored after 30 ticks of learning: no period measured yet, nothing to play: refused on load
+    with firmware(*fw_args(fresh_port(), "--lockstep", "--load", "1", "--nv-dir", str(tmp_path))) as fw:
+        assert fw.wait(10.0) == 2
+        assert "cpg_params_1.bin: refused: the oscillator period is missing" in fw.stderr
+    # a learned blob (the core's, offline, with the firmware's configuration) loads and free-runs
+    from teachers.firmware import load
+    from tests.firmware.learned_blob import firmware_blob
+    (tmp_path / "cpg_params_1.bin").write_bytes(firmware_blob(load()))
     peer2, summ2, err2, rc2 = run_scenario(5, "--load", "1", "--nv-dir", str(tmp_path))
     assert rc2 == 0, err2
     assert all((t.status[0] & 7) == 3 for t in peer2.ticks)  # free-running the loaded pattern

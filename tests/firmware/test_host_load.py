@@ -9,17 +9,12 @@ import os
 import subprocess
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from teachers.firmware import default_config, run
-from teachers.nao_joints import JOINTS
 from tests.bus.build_util import build_firmware
+from tests.firmware.learned_blob import firmware_blob
 from tests.firmware.test_cpg_import import _patterns_max, _phase, edit
-from tests.firmware.walk_teacher import walk6
 
-Q = 2**27
-FW_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")  # cpgwalk-fw's default --joints
 SIZE = 1628
 
 
@@ -30,20 +25,7 @@ def fw() -> Path:
 
 @pytest.fixture(scope="module")
 def good_blob(core) -> bytes:
-    """A blob learned by the core with the firmware's default CPG (two-layer, six pitch joints,
-    20 ms tick, 1 ms steps, the joints' limits), walk6 in the firmware's joint order."""
-    ffi, lib = core
-    cfg = default_config(ffi, lib, 6, "two_layer")
-    for j, name in enumerate(FW_JOINTS):
-        cfg.lim_lo_q27[j], cfg.lim_hi_q27[j] = int(JOINTS[name].lower_rad * Q), int(JOINTS[name].upper_rad * Q)
-    c = ffi.new("cpg_t *")
-    assert lib.cpg_init(c, cfg) == 0 and lib.cpg_learn(c) == 0
-    t = np.arange(int(200 / 0.02)) * 0.02
-    _, mode = run(ffi, lib, c, walk6(t, 1.6)[:, [3, 4, 5, 0, 1, 2]])
-    assert mode[-1] == lib.CPG_MODE_FREE
-    p = ffi.new("cpg_params_t *")
-    assert lib.cpg_export(c, p) == 0
-    blob = bytes(ffi.buffer(p))
+    blob = firmware_blob(core)
     assert len(blob) == SIZE
     return blob
 
