@@ -894,8 +894,10 @@ int cpg_export(const cpg_t *c, cpg_params_t *p)
  * - h = dt / tau1: tau1 in the configuration's range 0.005..4 s, and h <= 1/2 (Euler stability,
  *   as cpg_init requires of the initial tau1 and cpg_osc keeps the adapted h).
  * - Period (oscillator 0, sub-steps, Q16): measured (> 0), at least two ticks (an output sampled
- *   once a tick cannot carry a faster rhythm), and the one of its own h: N h within a factor 2 of
- *   the closed form 2 pi / 0.70431 = 8.92 (the Euler step shifts it by O(h), a few per cent).
+ *   once a tick cannot carry a faster rhythm), short enough that the time since the last crossing
+ *   (up to 1.25 periods + a tick) fits since_cross_q16 (Q15.16: < 2^15 sub-steps; beyond, it
+ *   saturates every tick), and the one of its own h: N h within a factor 2 of the closed form
+ *   2 pi / 0.70431 = 8.92 (the Euler step shifts it by O(h), a few per cent).
  * - Crossing detector: the position inside its step in [0, 1]; steps since the crossing at most
  *   1.25 periods + one tick; two-layer: since_q16 is exactly steps + (1 - position) (that is how
  *   the tick keeps it) - an imported controller measures its next period from these.
@@ -973,7 +975,7 @@ static int check_timing(const cpg_t *c, const cpg_params_t *p)
     const int64_t nh = period * p->osc[0].h_q27; /* Q43, < 2^58 */
     const int64_t ref = (int64_t)SEED_CONST_Q27 << 16 /* 2 pi / 0.70431 */;
     const int64_t max_since = period + period / 4 + (S << 16);
-    if (period < ((2 * S) << 16) || 2 * nh < ref || nh > 2 * ref) {
+    if (period < ((2 * S) << 16) || max_since > INT32_MAX || 2 * nh < ref || nh > 2 * ref) {
         return CPG_E_BLOB_PERIOD;
     }
     if (p->cross_frac_q27 < 0 || p->cross_frac_q27 > FIX_ONE || ((int64_t)p->cross_steps << 16) > max_since) {
@@ -1122,7 +1124,7 @@ const char *cpg_strerror(int rc)
     case CPG_E_BLOB_UNUSED: return "reserved bytes or entries the layout does not use are not zero";
     case CPG_E_BLOB_TAU: return "an oscillator's tau1 is outside 0.005..4 s or its step h = dt/tau1 above 1/2";
     case CPG_E_BLOB_STATE: return "an oscillator state is outside the bounds that keep its arithmetic in range";
-    case CPG_E_BLOB_PERIOD: return "the oscillator period is missing, shorter than two ticks, or not the one of its tau1";
+    case CPG_E_BLOB_PERIOD: return "the oscillator period is missing, shorter than two ticks, too long to count, or not the one of its tau1";
     case CPG_E_BLOB_CROSSING: return "the crossing detector's state disagrees with the period or the phase";
     case CPG_E_BLOB_PHASE: return "the readout phase is off the unit circle";
     case CPG_E_BLOB_PATTERN: return "readout weights beyond the bound that keeps the readout in Q4.27 range";

@@ -111,7 +111,7 @@ extern "C" {
 #define CPG_E_BLOB_UNUSED (-16)    /* reserved bytes or entries the layout does not use are not zero */
 #define CPG_E_BLOB_TAU (-17)       /* an oscillator's tau1 = dt / h is outside 0.005..4 s or h > 1/2 */
 #define CPG_E_BLOB_STATE (-18)     /* an oscillator state outside the bounds its arithmetic needs */
-#define CPG_E_BLOB_PERIOD (-19)    /* period missing, shorter than two ticks, or not the one of its tau1 */
+#define CPG_E_BLOB_PERIOD (-19)    /* period missing, < 2 ticks, >= 2^15 steps, or not the one of its tau1 */
 #define CPG_E_BLOB_CROSSING (-20)  /* the crossing detector's state disagrees with the period/phase */
 #define CPG_E_BLOB_PHASE (-21)     /* the readout phase is off the unit circle */
 #define CPG_E_BLOB_PATTERN (-22)   /* readout weights beyond the bound that keeps the readout in Q range */

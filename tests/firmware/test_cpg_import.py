@@ -117,6 +117,13 @@ def _steps_h(p):  # h three times too big for the measured period (tau1 still in
     p.osc[0].h_q27 = 3 * p.osc[0].h_q27
 
 
+def _slow_generator(p):  # tau1 = 3.5 s (in range) and its own period: 31 000 steps, beyond Q15.16's 32 768 with margin
+    h = int(0.001 / 3.5 * Q)
+    p.osc[0].h_q27 = h
+    p.period_q16 = int(8.92112 / (h / Q) * 65536)
+    p.since_q16, p.cross_steps, p.cross_frac_q27 = 0, 0, ONE
+
+
 TWO_LAYER_BAD = [  # (what, change, reason)
     ("phase |z| = 2.5 (the issue's case)", _phase(2.5, 0.0), "CPG_E_BLOB_PHASE"),
     ("phase |z|^2 = 1.04", _phase(1.0198, 0.0), "CPG_E_BLOB_PHASE"),
@@ -134,6 +141,7 @@ TWO_LAYER_BAD = [  # (what, change, reason)
     ("period never measured", _set("period_q16", 0), "CPG_E_BLOB_PERIOD"),
     ("period one tick", _set("period_q16", 20 << 16), "CPG_E_BLOB_PERIOD"),
     ("period not the one of h", _steps_h, "CPG_E_BLOB_PERIOD"),
+    ("period too long for the Q15.16 time since the crossing", _slow_generator, "CPG_E_BLOB_PERIOD"),
     ("since disagrees with the crossing", lambda p: setattr(p, "since_q16", p.since_q16 + (1 << 16)), "CPG_E_BLOB_CROSSING"),
     ("crossing position > 1", _set("cross_frac_q27", ONE + 1), "CPG_E_BLOB_CROSSING"),
     ("reserved byte", _set("reserved.1", 1), "CPG_E_BLOB_UNUSED"),
