@@ -172,11 +172,20 @@ class Result:
         return None
 
 
-def run(t: Target, options: list[str], inputs: list[Path], artifacts: Path, timeout: float) -> Result:
+def run(t: Target, options: list[str], inputs: list[Path], artifacts: Path, timeout: float,
+        fixed_layout: bool = False) -> Result:
+    """One libFuzzer process. fixed_layout: without address-space randomisation (setarch -R), so
+    that pointer values compared in the code, which libFuzzer's comparison tracing feeds back into
+    its mutations, are the same in every run."""
     artifacts.mkdir(parents=True, exist_ok=True)
     before = set(artifacts.iterdir())
     argv = [*command(t), f"-max_len={t.max_len}", "-timeout=20", "-rss_limit_mb=2048",
             f"-artifact_prefix={artifacts}/", "-print_final_stats=1", *options, *map(str, inputs)]
+    if fixed_layout:
+        setarch = shutil.which("setarch")
+        if setarch is None:
+            raise RuntimeError("setarch (util-linux) is missing: needed for reproducible fuzz runs")
+        argv = [setarch, "-R", *argv]
     try:
         p = subprocess.run(argv, capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env())
         rc, err = p.returncode, p.stderr
@@ -189,11 +198,15 @@ def run(t: Target, options: list[str], inputs: list[Path], artifacts: Path, time
 
 def run_bounded(t: Target, work: Path, runs: int | None = None, timeout: float = 600) -> Result:
     """make test's run: seed SEED, `runs` executions, starting from the committed corpus and
-    regressions (libFuzzer writes new inputs only into `work`, a scratch folder first in the list)."""
+    regressions (libFuzzer writes new inputs only into `work`, a scratch folder first in the list),
+    no corpus reloading, a fixed address layout: the same inputs every time, on any machine speed."""
     scratch = work / "new"
     scratch.mkdir(parents=True, exist_ok=True)
     dirs = [scratch] + [d for d in (t.corpus, t.regressions) if d.is_dir() and any(d.iterdir())]
-    return run(t, [f"-seed={SEED}", f"-runs={runs or t.runs}"], dirs, work / "artifacts", timeout)
+    # -reload=0: libFuzzer otherwise re-reads the corpus folders on a timer, which makes the runs
+    # depend on the machine's speed
+    return run(t, [f"-seed={SEED}", f"-runs={runs or t.runs}", "-reload=0"], dirs, work / "artifacts", timeout,
+               fixed_layout=True)
 
 
 def run_inputs(t: Target, files: list[Path], work: Path, timeout: float = 300) -> Result:

@@ -32,6 +32,17 @@ def test_bounded_run_finds_nothing(name: str, work: Path) -> None:
     assert not list(t.corpus.glob("crash-*")) and not list(t.regressions.glob("crash-*"))
 
 
+@pytest.mark.parametrize("name,runs", [("cpg_import", 5000), ("sexp", 1000)])
+def test_bounded_runs_are_reproducible(name: str, runs: int, tmp_path: Path) -> None:
+    """The same seed and corpus give the same executions: the same new inputs, byte for byte."""
+    found = []
+    for k in (1, 2):
+        r = run_bounded(TARGETS[name], tmp_path / str(k), runs=runs)
+        assert r.returncode == 0, r.tail()
+        found.append({p.name: p.read_bytes() for p in (tmp_path / str(k) / "new").iterdir()})
+    assert found[0] and found[0] == found[1]
+
+
 @pytest.mark.parametrize("name,path", REGRESSIONS, ids=[f"{n}/{p.name}" for n, p in REGRESSIONS])
 def test_regression_input_stays_fixed(name: str, path: Path, work: Path) -> None:
     r = run_inputs(TARGETS[name], [path], work)
