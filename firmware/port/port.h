@@ -40,7 +40,9 @@ typedef struct {
     void (*log)(void *user, int level, const char *event, int32_t a, int32_t b);
     /* non-volatile store of `len` bytes in slot 0..3, atomic (all or nothing) */
     int (*nv_write)(void *user, unsigned slot, const uint8_t *data, uint32_t len);
-    /* reads exactly `len` bytes of slot; PORT_E_SIZE when the stored size differs */
+    /* reads exactly `len` bytes of slot; PORT_E_SIZE when the stored size differs. A port may also
+     * check the contents and return the check's own (negative) code, e.g. the host port's
+     * cpg_check_params reasons (CPG_E_BLOB*, all below the PORT_E_* codes) */
     int (*nv_read)(void *user, unsigned slot, uint8_t *data, uint32_t len);
 } port_t;
 

@@ -14,10 +14,13 @@ data, written as corpus/seed-*.bin (python -m tests.fuzz seeds; other corpus fil
     perception   the same recorded messages, one payload each
     teacher_file the example gait sim/examples/example_walk6.csv, and a short sin 5t teacher made by
                  teachers.make_sine (20 samples a period, 2.5 periods)
-tests/fuzz/test_fuzz.py checks that every seed still is what it claims (decodes, imports, reads).
+tests/fuzz/test_fuzz.py checks that the committed seeds are what this makes today, and that every
+seed still is what it claims (decodes, imports, reads). A change to the core's learning changes the
+blobs: then remake them (python -m tests.fuzz seeds cpg_import param_file) and commit them with it.
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 
@@ -89,7 +92,8 @@ def ctrl_app() -> dict[str, bytes]:
     return {"lockstep_learn": bytes(stream)}
 
 
-def learned_blobs() -> list[bytes]:
+@functools.lru_cache(maxsize=1)
+def learned_blobs() -> tuple[bytes, ...]:
     """Blobs exported by the core after learning, one per preset of cpg_presets.h."""
     from teachers.firmware import default_config, load, run
     from tests.firmware.walk_teacher import walk6
@@ -110,7 +114,7 @@ def learned_blobs() -> list[bytes]:
         p = ffi.new("cpg_params_t *")
         assert lib.cpg_export(c, p) == 0
         out.append(bytes(ffi.buffer(p)))
-    return out
+    return tuple(out)
 
 
 def cpg_import() -> dict[str, bytes]:
