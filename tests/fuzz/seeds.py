@@ -8,7 +8,8 @@ data, written as corpus/seed-*.bin (python -m tests.fuzz seeds; other corpus fil
                  (DBC-encoded, teacher values of tests/firmware/walk_teacher.walk6), with learn
     cpg_import   blobs exported by the real core after learning, one per preset (cpg_presets.h):
                  walk6 on the two-layer CPG, sin 5t per joint (the paper's figure 2), six phase-
-                 shifted sines per joint; each also with the "recompute the checksum" flag
+                 shifted sines per joint; each also with the "recompute the checksum" flag, and
+                 with it and a (neutral) field patch
     param_file   the two-layer blob as a file, and the same file cut short
     sexp         the recorded rcssserver3d messages (tests/simspark/recordings.py), length-framed
     perception   the same recorded messages, one payload each
@@ -118,10 +119,17 @@ def learned_blobs() -> tuple[bytes, ...]:
 
 
 def cpg_import() -> dict[str, bytes]:
+    """Each learned blob as it is, with the checksum-repair flag, and with that flag and one patch
+    (cpg_import/fuzz.c) that writes osc[0].ue back unchanged: the patch format for the mutator."""
+    from teachers.firmware import load
+    ffi, _ = load()
+    word = ffi.offsetof("cpg_params_t", "osc") // 4  # osc[0].ue_q27
     out = {}
     for k, (blob, (layout, n, _)) in enumerate(zip(learned_blobs(), CPG_PRESETS)):
         out[f"{layout}{n}"] = bytes([k]) + blob
         out[f"{layout}{n}_fixup"] = bytes([k | CHECKSUM_FIXUP]) + blob
+        out[f"{layout}{n}_fixup_patch"] = (bytes([k | CHECKSUM_FIXUP]) + blob + word.to_bytes(2, "little")
+                                           + blob[4 * word:4 * word + 4])
     return out
 
 

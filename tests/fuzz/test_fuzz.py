@@ -101,9 +101,9 @@ def test_seed_blobs_import_into_their_presets() -> None:
     from teachers.firmware import default_config, load
     ffi, lib = load()
     blobs = sorted(TARGETS["cpg_import"].corpus.glob("seed-*"))
-    assert len(blobs) == 2 * len(seeds.CPG_PRESETS)
+    assert len(blobs) == 3 * len(seeds.CPG_PRESETS)
     for p in blobs:
-        b = p.read_bytes()
+        b = p.read_bytes()[:1 + ffi.sizeof("cpg_params_t")]  # the patch seeds' patch is neutral
         layout, n, lim = seeds.CPG_PRESETS[b[0] & 3]
         cfg = default_config(ffi, lib, n, layout)
         if lim is not None:
