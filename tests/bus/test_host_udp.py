@@ -255,6 +255,23 @@ def test_load_of_a_missing_slot_fails_is_counted_and_the_controller_goes_on(tmp_
     assert all((t.status[0] & 7) == 0 for t in peer.ticks) and not list(tmp_path.iterdir())
 
 
+def test_load_refuses_an_unfinished_learning_and_free_runs_a_learned_blob(tmp_path: Any) -> None:
+    # the firmware no longer stores mid-learning (firmware/app/README.md), so the unfinished blob is
+    # the core's own export after 30 ticks of learning, made offline with the firmware's configuration
+    from teachers.firmware import load
+    from tests.firmware.learned_blob import firmware_blob
+    core = load()
+    (tmp_path / "cpg_params_1.bin").write_bytes(firmware_blob(core, learn_ticks=30))
+    with firmware(*fw_args(fresh_port(), "--lockstep", "--load", "1", "--nv-dir", str(tmp_path))) as fw:
+        assert fw.wait(10.0) == 2
+        assert "cpg_params_1.bin: refused: the oscillator period is missing" in fw.stderr
+    # a learned blob loads and free-runs
+    (tmp_path / "cpg_params_1.bin").write_bytes(firmware_blob(core))
+    peer, summ, err, rc = run_scenario(5, "--load", "1", "--nv-dir", str(tmp_path))
+    assert rc == 0, err
+    assert all((t.status[0] & 7) == 3 for t in peer.ticks)  # free-running the loaded pattern
+
+
 def test_realtime_sync_producer_watchdog_and_sigterm() -> None:
     port = fresh_port()
     bus = udp_bus(port=port)
