@@ -105,6 +105,7 @@ def _firmware_lib(clang: str) -> Path:
     out = BUILD / "lib" / _digest(srcs + headers, clang, flags) / "libfw.a"
     if out.exists():
         return out
+    BUILD.mkdir(parents=True, exist_ok=True)   # a fresh clone has no build/ yet
     tmp = Path(tempfile.mkdtemp(prefix=".lib-", dir=BUILD))
     try:
         objs = []
