@@ -1,6 +1,6 @@
 """A small open-loop example gait for the pictures and as a usage example of sim.rollout: the six
 pitch joints (hip lj3, knee lj4, ankle lj5 of both legs), each offset + 2 harmonics of one period,
-the right leg half a period behind the left (the layout DESIGN.md reports for the real server),
+the right leg half a period behind the left (the layout of the open-loop gaits that walk on the real server),
 tuned by a short CMA-ES run for forward distance without falling.
 
   python -m sim.example_gait --out build/sim/example_walk6.csv [--generations 30] [--seconds 6]

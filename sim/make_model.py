@@ -1,4 +1,5 @@
-"""Generates sim/nao_type0.json from the SimSpark reference (../shared/reference/nao/nao_model.json).
+"""Generates sim/nao_type0.json from the SimSpark reference (sim/reference/nao_model.json;
+sim/reference/PROVENANCE.md says where its numbers come from).
 
 `python -m sim.make_model` rewrites the model file; `--check` only compares and exits 1 on a
 difference. The numbers are copied unchanged (no rounding, no normalisation: e.g. the hip yaw-pitch
@@ -16,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 REPO = Path(__file__).resolve().parent.parent
-REFERENCE = REPO.parent / "shared" / "reference" / "nao" / "nao_model.json"
+REFERENCE = REPO / "sim" / "reference" / "nao_model.json"
 MODEL = Path(__file__).resolve().parent / "nao_type0.json"
 
 # The canonical joint order of every array in sim/ (targets, angles, recordings, bus node ids):
@@ -50,7 +51,7 @@ def convert(ref: dict[str, Any]) -> dict[str, Any]:
         "robot_type": 0,
         "provenance": {
             "generated_by": "python -m sim.make_model",
-            "from": "../shared/reference/nao/nao_model.json",
+            "from": "sim/reference/nao_model.json",
             "upstream": ref["repository"],
             "upstream_commit": ref["commit"],
             "upstream_version": ref["version"],

@@ -1,5 +1,5 @@
 """World options. The defaults are the RoboCup 3D server's (rcssserver3d 0.7.3 / SimSpark 0.3.2),
-as written down in ../shared/reference/nao/physics.json; every departure is an explicit option."""
+as written down in sim/reference/physics.json; every departure is an explicit option."""
 from __future__ import annotations
 
 import math

@@ -1,6 +1,6 @@
 """The SimSpark (rcssserver3d 0.7.3) type-0 NAO's 22 hinge joints: perceptor names and limits.
 
-Facts transcribed from the project's reference data (shared/reference/nao/nao_model.json, itself read
+Facts transcribed from the project's reference data (sim/reference/nao_model.json, itself read
 from SimSpark's rsg files: naoneckhead.rsg, naoarm.rsg, naoleg.rsg). Names are the perceptor names
 (`rlj3`, ...), which is how agents, teacher files and the CAN protocol name joints. SimSpark signs
 differ from the Aldebaran ones: pitch axes are +x (the robot's right), so lj3 > 0 swings the leg

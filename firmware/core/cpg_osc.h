@@ -1,6 +1,6 @@
 /*
  * cpg_osc.h - the adaptive Matsuoka oscillator (two mutually inhibiting neurons), fixed step,
- * Q4.27 throughout. The equations are the corrected reading of the paper (docs: DESIGN.md):
+ * Q4.27 throughout. The equations are the corrected reading of the paper (firmware/core/README.md):
  *
  *   tau1 ue' = u0 - ue - beta ve - w [uf]+ + K F / 2
  *   tau1 uf' = u0 - uf - beta vf - w [ue]+ - K F / 2      (antisymmetric forcing)

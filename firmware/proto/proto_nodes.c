@@ -7,7 +7,7 @@ typedef struct {
 } proto_joint_t;
 
 /* SimSpark type-0 NAO hinge limits (rcssserver3d 0.7.3 nao*.rsg, transcribed in
- * ../shared/reference/nao/nao_model.json), in degrees converted to 1e-4 rad and rounded inwards,
+ * sim/reference/nao_model.json), in degrees converted to 1e-4 rad and rounded inwards,
  * so a target inside these bounds is inside the joint's true range. Must equal the [min, max] of
  * SERVO_CMD_*.target and CTRL_TEACH.teach_* in cpgwalk.dbc (tests/bus/test_codec.py checks). */
 static const proto_joint_t proto_joints[PROTO_N_SERVOS] = {

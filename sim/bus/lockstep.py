@@ -8,7 +8,7 @@ One cycle k (SYNC counter c_k, previous c_{k-1}; 0 before the first):
     <- NMT, SERVO_CMD(c_k) x22, [EMCY], [HB], CTRL_DIAG(c_k), CTRL_STATUS(c_k)    (the controller's tick)
     drives latch the targets of c_k; physics steps one tick; states echo c_k ...
 
-What PX4/ArduPilot users learned the hard way (DESIGN.md) is built in: every timed frame carries a
+What PX4/ArduPilot users learned the hard way is built in: every timed frame carries a
 counter; the answer for SYNC c is only taken with counter c (older counters are *late*, a second
 copy is a *duplicate*, a missing target at the end of the tick is *lost*, all counted); a tick
 whose answer does not come within `retry_s` gets its SYNC again (the controller answers a repeated

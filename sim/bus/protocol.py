@@ -1,6 +1,6 @@
 """The cpgwalk CAN protocol as the simulator side reads it: firmware/proto/cpgwalk.dbc via cantools.
 
-The DBC is the one description (DESIGN.md: it belongs to the firmware; the Python that reads it
+The DBC is the one description (it belongs to the firmware; the Python that reads it
 lives here, with its lowest user). Everything this module knows about the wire comes from it:
 message names, identifiers, lengths, signal layout, scaling and ranges, and the node table (a
 servo node is the number in SERVO_CMD_<JOINT>'s COB-ID, 0x200 + node). Only CANopen's own

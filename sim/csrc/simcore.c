@@ -1,4 +1,4 @@
-/* simcore: see simcore.h. Numbers and behaviours cited from ../shared/reference/nao/ (SimSpark). */
+/* simcore: see simcore.h. Numbers and behaviours cited from sim/reference/*.json (SimSpark). */
 #include "simcore.h"
 
 #include <math.h>

@@ -1,7 +1,7 @@
 """The server NAO's joints: perceptor/effector names, axes, anchors and limits (type 0).
 
-Numbers transcribed from ../shared/reference/nao/README.md ("Joints" table; rcssserver3d 0.7.3
-rsg files). Frame: x = robot's right, y = forward, z = up, origin at the torso centre, rest pose =
+Numbers from sim/reference/nao_model.json ("joints"; transcribed from the rcssserver3d 0.7.3
+rsg files, see sim/reference/PROVENANCE.md). Frame: x = robot's right, y = forward, z = up, origin at the torso centre, rest pose =
 all angles 0. Our ODE simulator (sim/) uses the very same frame, names and signs, so no joint needs a
 sign flip or offset between the two (see README.md in this folder).
 

@@ -1,9 +1,9 @@
 """Decode one server perception message into SI units.
 
-Units in, per ../shared/reference/nao/README.md: HJ degrees, GYR deg/s (torso frame), ACC m/s^2
-(torso frame, reads +9.81 in z standing: it is (a - g)), FRP contact point c in m (foot frame,
-relative to the foot centre) and force f in N (foot frame), time in s. Units out: rad, rad/s,
-m/s^2, m, N, s.
+Units in, per sim/reference/nao_model.json ("sensors") and the messages recorded from the server
+(tests/simspark/recordings/): HJ degrees, GYR deg/s (torso frame), ACC m/s^2 (torso frame, reads
++9.81 in z standing: it is (a - g)), FRP contact point c in m (foot frame, relative to the foot
+centre) and force f in N (foot frame), time in s. Units out: rad, rad/s, m/s^2, m, N, s.
 
 Decoded: time, GS, GYR, ACC, HJ, FRP. Everything else (See, hear, AgentState, any unknown name)
 is skipped and counted in Perception.skipped; names outside the known set are also counted in

@@ -1,6 +1,6 @@
 """Framing and a strict, bounded S-expression parser for the rcssserver3d agent protocol.
 
-Wire format (both directions, ../shared/reference/nao/README.md "Agent protocol"): every message
+Wire format (both directions; sim/reference/physics.json "network" "framing"): every message
 is a 4-byte big-endian unsigned payload length followed by that many bytes of ASCII text holding
 one or more S-expressions, e.g. ``(time (now 5.14))(GS (sl 0) ...)``.
 

@@ -11,7 +11,7 @@ from tests.bus.build_util import ROOT
 
 
 def test_frame_bits_iso11898() -> None:
-    # 8-byte standard frame: 111 bits, 135 with worst-case stuffing (DESIGN.md)
+    # 8-byte standard frame: 111 bits, 135 with worst-case stuffing (ISO 11898-1)
     assert busload.frame_bits(8, stuffing=False) == 111
     assert busload.frame_bits(8) == 135
     assert [busload.frame_bits(n) for n in (0, 1, 4, 7)] == [55, 65, 95, 125]
@@ -28,7 +28,7 @@ def test_load_matches_hand_count() -> None:
     assert busload.bus_load_pct(20.0) <= 70.0
     two_banks = (per_tick - 6 * 135) * 50 + 26 * 65
     assert busload.bus_load_pct(20.0, teach_banks=2) == pytest.approx(two_banks / 1e4, rel=1e-12)
-    assert busload.bus_load_pct(5.0) > 100.0  # 200 Hz does not fit (DESIGN.md)
+    assert busload.bus_load_pct(5.0) > 100.0  # 200 Hz does not fit (22 servos x (RPDO + TPDO) + SYNC at 1 Mbit/s)
 
 
 def test_cli() -> None:

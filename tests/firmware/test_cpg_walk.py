@@ -3,7 +3,7 @@ learned, the teacher is switched off, and the CPG keeps the gait on its own.
 
   - 1.6 Hz teacher, 20 ms tick, 5 ms oscillator steps (issue 2, item 4);
   - 4.5 Hz teacher, 20 ms tick (11 samples a period), 1 ms steps: the fast gaits of the
-    SimSpark NAO (DESIGN.md: 0.21-0.26 s periods).
+    SimSpark NAO (0.21-0.26 s periods, tuned on the real server).
 Criteria: teacher off within 120 s simulated; over the next 60 s the RMS error <= 3 % of each
 joint's amplitude and the phase between joints drifts <= 0.01 rad; the output has no jump at the
 switch."""

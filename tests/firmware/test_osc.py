@@ -9,7 +9,7 @@ from teachers.firmware import default_config, from_q27, run, to_q27
 from tests.firmware.plots import plot_figure2
 from tests.firmware.walk_teacher import output_frequency
 
-OMEGA_TAU1 = 0.70431  # DESIGN.md: free oscillation omega = 0.70431 / tau1 (beta = w = 2.5, tau2 = 2 tau1)
+OMEGA_TAU1 = 0.70431  # firmware/core/README.md: free oscillation omega = 0.70431 / tau1 (beta = w = 2.5, tau2 = 2 tau1)
 
 
 def per_joint_cpg(core, tick_us: int, substeps: int, tau1: float):

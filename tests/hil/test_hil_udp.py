@@ -1,6 +1,6 @@
 """The HIL end to end on the host: the real firmware process (cpgwalk-fw --lockstep) and the
 simulated robot on the host-local UDP bus. Checked against the physics (standing height measured
-on the real server, DESIGN.md), the teacher file, and the bus log read back with cantools and
+on the real server, tests/simspark/recordings/PROVENANCE.md), the teacher file, and the bus log read back with cantools and
 python-can's own log reader (independent of sim.bus)."""
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def test_stand_keeps_the_robot_up_and_every_tick_is_complete(tmp_path: Path) -> 
     # the drives answer every tick from tick 1 on (after NMT start): 22 states echoing 1..150
     states = [db.decode_message(m.arbitration_id, m.data) for m in frames if m.arbitration_id == 0x18D]
     assert [d["counter"] for d in states] == list(range(1, 151))
-    # all joints held at 0: the real server settles the torso centre at 0.3829 m (DESIGN.md)
+    # all joints held at 0: the real server settles the torso centre at 0.3829 m (tests/simspark/recordings/PROVENANCE.md)
     height = float(load_recording(tmp_path / "stand" / "run.npz").field("torso_pos")[-1, 2])
     assert abs(height - 0.3829) < 0.01, height
 

@@ -1,4 +1,4 @@
-"""The model as built in ODE against the SimSpark reference (../shared/reference/nao/nao_model.json)."""
+"""The model as built in ODE against the SimSpark reference (sim/reference/nao_model.json)."""
 from __future__ import annotations
 
 import json
@@ -13,7 +13,7 @@ from sim.model import DEFAULT_MODEL, load_model
 from sim.world import World
 
 REPO = Path(__file__).resolve().parents[2]
-REF = json.loads((REPO / ".." / "shared" / "reference" / "nao" / "nao_model.json").read_text())
+REF = json.loads((REPO / "sim" / "reference" / "nao_model.json").read_text())
 REF_BODIES = {b["name"]: b for b in REF["bodies"]}
 REF_JOINTS = {j["perceptor"]: j for j in REF["joints"]}
 

@@ -1,5 +1,6 @@
-"""Standing 10 s with every servo target at 0, against the reference figures (DESIGN.md / reference
-README: torso centre 0.385 m when standing, 0.3829 m measured on the real server; FRP 22.59 N a foot)."""
+"""Standing 10 s with every servo target at 0, against the reference figures: torso centre 0.385 m
+when standing (sim/reference/nao_model.json), 0.3829 m measured on the real server and FRP 22.59 N
+a foot (tests/simspark/recordings/PROVENANCE.md)."""
 from __future__ import annotations
 
 import numpy as np

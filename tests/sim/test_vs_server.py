@@ -1,5 +1,5 @@
-"""Against messages recorded from a live rcssserver3d 0.7.3 (../shared/reference/simspark/) and
-the standing height measured on it (DESIGN.md): the same robot standing, seen through the same
+"""Against messages recorded from a live rcssserver3d 0.7.3 (tests/simspark/recordings/) and
+the standing height measured on it (recordings/PROVENANCE.md): the same robot standing, seen through the same
 perceptors (the server prints 2 decimals, so compare rounded values)."""
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ import pytest
 from sim.world import World
 
 REPO = Path(__file__).resolve().parents[2]
-MESSAGES = (REPO / ".." / "shared" / "reference" / "simspark" / "messages_realtime.txt").read_text().splitlines()
+MESSAGES = (REPO / "tests" / "simspark" / "recordings" / "messages_realtime.txt").read_text().splitlines()
 
 
 def _standing_message() -> str:
@@ -62,7 +62,7 @@ def test_imu_and_joints_match_the_server(standing: World) -> None:
 
 
 def test_standing_height_matches_the_server(standing: World) -> None:
-    # DESIGN.md: all joints held at 0 by P control, the torso centre settles at 0.3829 m
+    # tests/simspark/recordings/PROVENANCE.md: all joints held at 0 by P control, the torso centre settles at 0.3829 m
     assert standing.sensors().torso_pos[2] == pytest.approx(0.3829, abs=0.002)
 
 

@@ -1,7 +1,7 @@
 """A fake rcssserver3d for testing the SimSpark client without the real server.
 
 It listens on 127.0.0.1 (ephemeral port), speaks the length-prefixed S-expression protocol, and
-plays a NAO built from the recorded messages (../shared/reference/simspark): the first message after
+plays a NAO built from the recorded messages (tests/simspark/recordings/): the first message after
 `scene` is the recorded one verbatim; later messages follow the recorded layout (time, GS, GYR, ACC,
 HJ in scene-tree order, See every 3rd cycle, FRP before the ankle-roll joint) with the joint angles
 of a kinematic joint model: each hinge moves at the commanded velocity (rad/s, clamped to
@@ -9,7 +9,7 @@ of a kinematic joint model: each hinge moves at the commanded velocity (rad/s, c
 limits), printed in degrees with 2 decimals. The model is checked against the recorded (he1 1.0)
 trace in the tests before it is used as an oracle.
 
-Cycle order as in the real server (reference physics.json "cycle_order"): realise the actions
+Cycle order as in the real server (sim/reference/physics.json "cycle_order"): realise the actions
 received so far, send the perception computed at the end of the previous cycle, step, compute the
 next perception. So a command sent in reply to the message stamped T first shows at T + 0.04.
 

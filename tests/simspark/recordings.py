@@ -1,4 +1,5 @@
-"""The messages recorded from a live rcssserver3d 0.7.3 (../shared/reference/simspark/*.txt).
+"""The messages recorded from a live rcssserver3d 0.7.3 (tests/simspark/recordings/*.txt,
+provenance in recordings/PROVENANCE.md).
 
 Each file is a transcript; every line that starts with "(time" is one complete server message
 payload. Names: "<file stem>:<label>" with label scene / init / standing (the order in the files).
@@ -8,15 +9,13 @@ from __future__ import annotations
 from pathlib import Path
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
-RECORDINGS = REPO_ROOT / ".." / "shared" / "reference" / "simspark"
+RECORDINGS = Path(__file__).resolve().parent / "recordings"
 FILES = ("messages_realtime.txt", "messages_type4.txt")
 LABELS = ("scene", "init", "standing")
 
 
 def recorded_messages() -> dict[str, bytes]:
-    """All recorded perception payloads by name; raises FileNotFoundError naming the folder."""
-    if not RECORDINGS.is_dir():
-        raise FileNotFoundError(f"recorded messages not found: {RECORDINGS} (expected ../shared beside the repo)")
+    """All recorded perception payloads by name; ValueError if a file lacks one of them."""
     out: dict[str, bytes] = {}
     for fname in FILES:
         lines = [ln.rstrip("\n") for ln in (RECORDINGS / fname).read_text(encoding="ascii").splitlines()]

@@ -145,7 +145,7 @@ def test_bad_parameters_write_nothing(tmp_path: Path, args: list[str], fragment:
 
 
 def test_smaller_amplitude_allows_fast_gaits() -> None:
-    """DESIGN.md: fast SimSpark gaits run at 3.8-4.8 Hz with short steps; scaled down they fit."""
+    """Fast SimSpark gaits (tuned on the real server) run at 3.8-4.8 Hz with short steps; scaled down they fit."""
     tch = make_teacher(freq_hz=4.5, duration=5, dt=0.002, amplitude_scale=0.3)
     assert tch.period == pytest.approx(1 / 4.5)
     speed = np.abs(np.diff(tch.q, axis=0)).max() / tch.dt
