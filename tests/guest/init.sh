@@ -6,7 +6,9 @@
 #   virtio-9p tag "job":      a writable host temp dir holding config.sh (the `share` lines) and
 #                             cmd.sh (cd + env + the command, run by the host's /bin/sh); we write
 #                             stdout, stderr, started, status (and fatal on failure) back into it;
-#   virtio-9p tags "rw<N>":   writable host dirs, mounted at the same path as on the host.
+#   virtio-9p tags "rw<N>":   writable host dirs, mounted at the same path as on the host;
+#   virtio-9p tags "ro<N>":   read-only host dirs under a path the guest covers with a tmpfs
+#                             (a checkout under /tmp), mounted at the same path as on the host.
 # Every failure ends in a console line starting with "cpgwalk-guest:" and a power-off, so the host
 # never waits on a guest that silently gave up (panic=-1 + -no-reboot covers PID 1 dying).
 /bin/busybox --install -s /bin
@@ -66,6 +68,11 @@ mount -t tmpfs -o mode=755 run $R/run || die "mount tmpfs on $R/run"
 share() {
     [ -d "$R$2" ] || mkdir -p "$R$2" 2>/dev/null || die "mount point $2 missing (read-only root)"
     mount -t 9p -o "$P9,cache=mmap" "$1" "$R$2" || die "mount writable share $1 at $2"
+}
+# share_ro TAG PATH: the same, read-only (the host's / is hidden there by a tmpfs)
+share_ro() {
+    [ -d "$R$2" ] || mkdir -p "$R$2" 2>/dev/null || die "mount point $2 missing (read-only root)"
+    mount -t 9p -o "$P9,ro,cache=loose" "$1" "$R$2" || die "mount read-only share $1 at $2"
 }
 . /job/config.sh
 

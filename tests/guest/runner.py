@@ -134,13 +134,29 @@ def _qemu_command(kernel_image: Path, initrd: Path, job: Path, shares: list[tupl
         "-kernel", str(kernel_image), "-initrd", str(initrd), "-append", append,
     ]
     fsdevs = [("hostroot", "/", True), ("job", str(job), False)]
-    fsdevs += [(tag, path, False) for tag, path in shares]
+    fsdevs += [(tag, path, tag.startswith("ro")) for tag, path in shares]
     for i, (tag, path, ro) in enumerate(fsdevs):
         opts = f"local,id=fs{i},path={path},security_model=none,multidevs=remap"
         if ro:
             opts += ",readonly=on"
         cmd += ["-fsdev", opts, "-device", f"virtio-9p-device,fsdev=fs{i},mount_tag={tag}"]
     return cmd
+
+
+def _shares(dirs: Sequence[str], prefix: str, what: str, create: bool) -> list[tuple[str, str]]:
+    """(tag, real path) for each dir not covered by another; tags prefix0, prefix1, ... by path."""
+    kept: list[str] = []
+    for d in dirs:
+        real = os.path.realpath(d)
+        if real == "/" or any(_under(real, s) for s in kept):
+            continue
+        if create:
+            os.makedirs(real, exist_ok=True)
+        _check_qemu_path(real, what)
+        # a dir already covered by a later, wider share is replaced by that share
+        kept = [s for s in kept if not _under(s, real)]
+        kept.append(real)
+    return [(f"{prefix}{i}", s) for i, s in enumerate(sorted(kept))]
 
 
 def _check_qemu_path(path: str, what: str) -> None:
@@ -186,7 +202,8 @@ def run_in_guest(cmd: Sequence[str] | str, timeout: float = 120.0, *,
     env:     variables added to (and overriding) BASE_ENV; the host environment is not inherited,
              so pass e.g. {"PATH": f"{repo}/.venv/bin:" + BASE_ENV["PATH"]} to get the venv.
     rw_dirs: host dirs the guest may write, at the same paths; <repo>/build is always writable,
-             and a cwd under /tmp is shared writable automatically (the guest has its own /tmp).
+             and a cwd under /tmp is shared writable automatically (the guest has its own /tmp);
+             a checkout under /tmp is shared in read-only.
     on_output(stream, chunk): called with new stdout/stderr bytes while the command runs.
     Raises GuestError when the guest itself fails; a failing command is just a non-zero returncode.
     """
@@ -209,22 +226,16 @@ def run_in_guest(cmd: Sequence[str] | str, timeout: float = 120.0, *,
     if not os.path.isdir(work_dir):
         raise GuestError(f"guest: cwd {work_dir} is not a directory on the host")
     wanted = [str(REPO_ROOT / "build")] + [os.fspath(d) for d in rw_dirs]
-    # the guest mounts fresh tmpfs on GUEST_TMPFS: a cwd (or a checkout) there must be shared in
-    for needed in (work_dir, str(REPO_ROOT)):
-        if any(_under(needed, t) for t in GUEST_TMPFS):
-            wanted.append(needed)
-    shares: list[tuple[str, str]] = []
-    for d in wanted:
-        real = os.path.realpath(d)
-        if real == "/" or any(_under(real, s) for _, s in shares):
-            continue
-        os.makedirs(real, exist_ok=True)
-        _check_qemu_path(real, "writable dir")
-        # a dir already covered by a later, wider share is replaced by that share
-        shares = [(t, s) for t, s in shares if not _under(s, real)]
-        shares.append((f"rw{len(shares)}", real))
-    # re-number tags after pruning, and mount parents before children
-    shares = [(f"rw{i}", s) for i, s in enumerate(sorted(s for _, s in shares))]
+    # the guest mounts fresh tmpfs on GUEST_TMPFS: a cwd there must be shared in (writable, as the
+    # guest's own /tmp would be), and a checkout there too, but read-only like the rest of the host
+    if any(_under(work_dir, t) for t in GUEST_TMPFS):
+        wanted.append(work_dir)
+    rw = _shares(wanted, "rw", "writable dir", create=True)
+    repo = os.path.realpath(REPO_ROOT)
+    ro = ([] if not any(_under(repo, t) for t in GUEST_TMPFS) or any(_under(repo, s) for _, s in rw)
+          else _shares([repo], "ro", "checkout", create=False))
+    # mount parents before children (a writable build/ inside a read-only checkout)
+    shares = sorted(rw + ro, key=lambda ts: ts[1])
 
     full_env = dict(BASE_ENV)
     full_env.update(env or {})
@@ -235,7 +246,8 @@ def run_in_guest(cmd: Sequence[str] | str, timeout: float = 120.0, *,
     try:
         _check_qemu_path(str(job), "job dir")
         # config.sh is sourced by init.sh (which defines `share`); cmd.sh runs in the host root
-        config = [f"share {tag} {shlex.quote(path)}" for tag, path in shares]
+        config = [f"{'share_ro' if tag.startswith('ro') else 'share'} {tag} {shlex.quote(path)}"
+                  for tag, path in shares]
         (job / "config.sh").write_text("".join(line + "\n" for line in config) or ":\n")
         assigns = " ".join(shlex.quote(f"{k}={v}") for k, v in full_env.items())
         (job / "cmd.sh").write_text(

@@ -179,7 +179,7 @@ def test_a_failing_step_in_init_is_reported_with_its_name(monkeypatch) -> None:
     real = runner._qemu_command
 
     def without_writable_shares(image, initrd, job, shares, *rest):  # the guest will miss rw0
-        return real(image, initrd, job, [], *rest)
+        return real(image, initrd, job, [s for s in shares if s[0].startswith("ro")], *rest)
 
     monkeypatch.setattr(runner, "_qemu_command", without_writable_shares)
     with pytest.raises(GuestError) as ei:
