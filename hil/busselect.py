@@ -37,7 +37,7 @@ def kernel_has_can() -> bool:
 def create_vcan(iface: str = "vcan0", timeout: float = 10.0) -> str | None:
     """As root: modprobe vcan, add and bring up `iface`. Returns None on success, else why not."""
     if os.geteuid() != 0:
-        return "not root"
+        return f"not root; as root: ip link add dev {iface} type vcan && ip link set up {iface}"
     ip = shutil.which("ip")
     if ip is None:
         return "no `ip` command (iproute2)"

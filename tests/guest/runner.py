@@ -228,12 +228,16 @@ def run_in_guest(cmd: Sequence[str] | str, timeout: float = 120.0, *,
     wanted = [str(REPO_ROOT / "build")] + [os.fspath(d) for d in rw_dirs]
     # the guest mounts fresh tmpfs on GUEST_TMPFS: a cwd there must be shared in (writable, as the
     # guest's own /tmp would be), and a checkout there too, but read-only like the rest of the host
-    if any(_under(work_dir, t) for t in GUEST_TMPFS):
+    # (a cwd inside the checkout is then as writable as it is anywhere else: only build/)
+    repo = os.path.realpath(REPO_ROOT)
+    if any(_under(work_dir, t) for t in GUEST_TMPFS) and not _under(work_dir, repo):
         wanted.append(work_dir)
     rw = _shares(wanted, "rw", "writable dir", create=True)
-    repo = os.path.realpath(REPO_ROOT)
-    ro = ([] if not any(_under(repo, t) for t in GUEST_TMPFS) or any(_under(repo, s) for _, s in rw)
-          else _shares([repo], "ro", "checkout", create=False))
+    # the checkout's .venv may be a link to a venv elsewhere (under /tmp too)
+    ro_wanted = [d for d in (repo, os.path.realpath(REPO_ROOT / ".venv"))
+                 if os.path.isdir(d) and any(_under(d, t) for t in GUEST_TMPFS)
+                 and not any(_under(d, s) for _, s in rw)]
+    ro = _shares(ro_wanted, "ro", "read-only dir", create=False)
     # mount parents before children (a writable build/ inside a read-only checkout)
     shares = sorted(rw + ro, key=lambda ts: ts[1])
 
