@@ -1,4 +1,4 @@
-/* simcore: see simcore.h. Numbers and behaviours cited from sim/reference/*.json (SimSpark). */
+/* simcore: see simcore.h. Numbers and behaviours cited from the JSON files in sim/reference/ (SimSpark). */
 #include "simcore.h"
 
 #include <math.h>
