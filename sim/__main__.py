@@ -5,7 +5,8 @@
 
 Prints the outcome (distance along the start heading, lateral drift, heading change, fell or not)
 and writes the recording (run.npz), a snapshot strip (strip.png), the torso path seen from above
-(path.png) and an animation (run.gif) into --out.
+(path.png) and an animation (run.gif) into --out. A run stops when the robot falls and says when;
+the outcome is then the one at the fall.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ from sim.model import DEFAULT_MODEL, ModelError
 from sim.options import SOLVERS, WorldOptions
 from sim.record import Recorder, load_recording
 from sim.rollout import outcome
-from sim.trajectory import TrajectoryError, read_trajectory
+from sim.trajectory import TrajectoryError, ramp_amplitude, read_trajectory
 from sim.world import SimulationError, World
 
 
@@ -48,12 +49,16 @@ def _parser() -> argparse.ArgumentParser:
     sub.add_parser("stand", parents=[common], help="stand with every servo target at 0",
                    description="Beam the robot and hold every joint at 0.")
     rp = sub.add_parser("replay", parents=[common], help="play a joint-trajectory CSV open-loop",
-                        description="Play a trajectory file (t,<joint names...>, rad; teachers/README.md) "
-                                    "open-loop through the servos; joints not in the file hold 0.")
+                        description="Play a trajectory file (t,<joint names...>, rad; teachers/README.md; the "
+                                    "time column may also be named time or time_s) open-loop through the servos; "
+                                    "joints not in the file hold 0. The robot starts from the file's posture "
+                                    "(each joint's mean) and the swing around it grows over --ramp.")
     rp.add_argument("file", type=Path, help="trajectory CSV")
     rp.add_argument("--once", action="store_true", help="play the file once and then hold its last sample "
                                                         "(default: loop it)")
-    rp.add_argument("--ramp", type=float, default=0.5, help="blend in from the rest pose over this many s (default 0.5)")
+    rp.add_argument("--ramp", type=float, default=0.5,
+                    help="grow the amplitude around each joint's offset from 0 to full over this many s "
+                         "(default 0.5; 0: the file as it is from the first step)")
     return ap
 
 
@@ -69,16 +74,20 @@ def main(argv: list[str] | None = None) -> int:
     if a.seconds <= 0 or a.snapshots < 1:
         print("sim: --seconds and --snapshots must be > 0", file=sys.stderr)
         return 2
+    if a.cmd == "replay" and not (0 <= a.ramp <= a.seconds):
+        print(f"sim: --ramp must be in [0, --seconds], got {a.ramp:g}", file=sys.stderr)
+        return 2
     n = int(round(a.seconds / opts.dt))
-    world.reset(x=a.x, y=a.y, heading_deg=a.heading, settle_s=a.settle)
-    rec = Recorder()
-    world.record(rec)
     times = (np.arange(n) + 1) * opts.dt
     targets = None
+    posture = None
     if traj is not None:
+        posture = traj.offset_targets(world.joint_names)
         targets = traj.targets(world.joint_names, times, loop=not a.once)
-        if a.ramp > 0:
-            targets *= np.clip(times / a.ramp, 0, 1)[:, None]
+        targets = ramp_amplitude(targets, posture, times, a.ramp)
+    world.reset(x=a.x, y=a.y, heading_deg=a.heading, settle_s=a.settle, targets=posture)
+    rec = Recorder()
+    world.record(rec)
     print(f"sim: {ode_configuration().split()[-1]}, {opts.solver} at {opts.dt} s, model {a.model.name}, "
           f"{a.cmd} {a.file if traj is not None else ''}".rstrip())
     wall = time.perf_counter()
@@ -88,9 +97,11 @@ def main(argv: list[str] | None = None) -> int:
             k = 0
             while k < n:
                 m = min(chunk, n - k)
-                world.step(m, targets=None if targets is None else targets[k:k + m])
-                k += m
-                bar.update(m)
+                done = world.step(m, targets=None if targets is None else targets[k:k + m], stop_on_fall=True)
+                k += done
+                bar.update(done)
+                if done < m:
+                    break
     except SimulationError as e:
         print(f"sim: {e}", file=sys.stderr)
         return 1
@@ -98,7 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     world.record(None)
     r = outcome(world)
     print(f"{a.cmd}: {r.line()}")
-    print(f"sim: {n} steps in {wall:.2f} s wall = {a.seconds / wall:.1f}x real time")
+    if r.fell:
+        print(f"sim: the robot fell at {r.fall_time:.2f} s; stopped there (the outcome above is at the fall)")
+    print(f"sim: {k} steps in {wall:.2f} s wall = {k * opts.dt / wall:.1f}x real time")
     a.out.mkdir(parents=True, exist_ok=True)
     npz = rec.save(a.out / "run.npz")
     written = [npz]

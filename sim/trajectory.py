@@ -5,8 +5,13 @@ that sim/ does not depend on teachers/:
     t,rlj3,rlj4,rlj5,llj3,llj4,llj5
     0.00,0.10,-0.30,0.20,...
 
-Time in s, strictly increasing; angles in rad; columns named with the SimSpark joint names, any
-subset of the 22 joints (the others are held at 0). Errors are one line: `FILE:LINE: what`.
+Time in s, strictly increasing, in the first column, named `t`, `time` or `time_s` (TIME_COLUMNS;
+teachers.teacher_file takes the same names); angles in rad; columns named with the SimSpark joint
+names, any subset of the 22 joints (the others are held at 0). Errors are one line: `FILE:LINE: what`.
+
+This is a second, smaller reader beside teachers.teacher_file (which adds the teacher rules:
+uniform step, period, joint limits, metadata), kept because sim/ sits below teachers/ and must not
+import it; the two share TIME_COLUMNS, and tests/sim/test_trajectory.py reads files both accept.
 """
 from __future__ import annotations
 
@@ -16,6 +21,10 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
+
+
+# names of the time column users write (seconds in every case); the writers write "t"
+TIME_COLUMNS = ("t", "time", "time_s")
 
 
 class TrajectoryError(ValueError):
@@ -33,6 +42,11 @@ class Trajectory:
     @property
     def dt(self) -> float:
         return float((self.t[-1] - self.t[0]) / max(1, self.t.size - 1))
+
+    @property
+    def offsets(self) -> np.ndarray:
+        """Each joint's offset, rad: the mean over the record (one loop of whole periods)."""
+        return self.q.mean(axis=0)
 
     @property
     def duration(self) -> float:
@@ -64,6 +78,23 @@ class Trajectory:
             full[:, idx[name]] = s[:, j]
         return full
 
+    def offset_targets(self, joint_names: Sequence[str]) -> np.ndarray:
+        """(len(joint_names),) the offsets in the world's joint order, 0 for joints not in the file."""
+        full = np.zeros(len(joint_names))
+        idx = {n: i for i, n in enumerate(joint_names)}
+        for j, name in enumerate(self.joints):
+            full[idx[name]] = self.offsets[j]
+        return full
+
+
+def ramp_amplitude(targets: np.ndarray, offsets: np.ndarray, times: np.ndarray, ramp_s: float) -> np.ndarray:
+    """Blend a gait in by its amplitude: offset + a(t) (q - offset), a rising linearly from 0 to 1
+    over ramp_s. The posture (the offsets) is there from the start; only the swing grows."""
+    if ramp_s <= 0:
+        return targets
+    a = np.clip(np.asarray(times, dtype=np.float64) / ramp_s, 0.0, 1.0)[:, None]
+    return offsets[None, :] + a * (targets - offsets[None, :])
+
 
 def read_trajectory(path: str | Path, known_joints: Sequence[str] | None = None) -> Trajectory:
     path = Path(path)
@@ -89,8 +120,9 @@ def read_trajectory(path: str | Path, known_joints: Sequence[str] | None = None)
             continue
         cells = [c.strip() for c in line.split(",")]
         if header is None:
-            if not cells or cells[0] != "t":
-                raise TrajectoryError(f"{path}:{no}: header must start with 't', got {cells[0]!r}")
+            if not cells or cells[0] not in TIME_COLUMNS:
+                raise TrajectoryError(f"{path}:{no}: header must start with the time column "
+                                      f"({', '.join(repr(c) for c in TIME_COLUMNS)}), got {cells[0]!r}")
             names = cells[1:]
             if not names:
                 raise TrajectoryError(f"{path}:{no}: header names no joint")

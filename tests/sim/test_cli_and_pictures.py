@@ -1,11 +1,13 @@
 """`python -m sim`, the recording file and the pictures made from it."""
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 from PIL import Image
 
 from sim.record import Recorder, load_recording
@@ -86,3 +88,22 @@ def test_replay_runs_a_file(tmp_path: Path) -> None:
     assert "replay:" in out.stdout and "fell: no" in out.stdout
     r = load_recording(tmp_path / "o" / "run.npz")
     assert np.ptp(r.field("q")[:, 2]) > 0.2
+
+
+def test_replay_stops_at_a_fall_and_says_when(tmp_path: Path) -> None:
+    """Both hips swung far forward and back at 1 Hz: the robot falls within seconds. The replay
+    stops there, says when, and reports the outcome at the fall: the recording ends at that step."""
+    t = np.arange(0, 1.0, 0.02)
+    swing = [f"{v:.2f},{1.2 * np.sin(2 * np.pi * v):.5f},{1.2 * np.sin(2 * np.pi * v):.5f}" for v in t]
+    f = tmp_path / "fall.csv"
+    f.write_text("time_s,rlj3,llj3\n" + "\n".join(swing) + "\n")
+    out = _sim("replay", str(f), "--seconds", "20", "--ramp", "0", "--out", str(tmp_path / "o"), "--no-pictures")
+    assert out.returncode == 0, out.stderr
+    m = re.search(r"^sim: the robot fell at (\d+\.\d\d) s; stopped there", out.stdout, re.M)
+    assert m, out.stdout
+    t_fall = float(m[1])
+    assert 0 < t_fall < 20
+    assert re.search(rf"^replay: {t_fall:.2f} s simulated: .* fell: yes, at {t_fall:.2f} s$", out.stdout, re.M), out.stdout
+    r = load_recording(tmp_path / "o" / "run.npz")
+    assert r.field("fallen")[-1] and not r.field("fallen")[:-1].any()
+    assert r.field("time")[-1] == pytest.approx(t_fall, abs=0.011)

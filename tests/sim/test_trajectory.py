@@ -32,7 +32,7 @@ def test_reads_comments_header_and_rows(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("text, msg", [
-    ("x,rlj3\n0,1\n1,2\n", r"traj\.csv:1: header must start with 't'"),
+    ("x,rlj3\n0,1\n1,2\n", r"traj\.csv:1: header must start with the time column \('t', 'time', 'time_s'\), got 'x'"),
     ("t,rlj9\n0,1\n1,2\n", r"traj\.csv:1: unknown joint 'rlj9'"),
     ("t,rlj3,rlj3\n0,1,1\n1,2,2\n", r"traj\.csv:1: duplicate column 'rlj3'"),
     ("t,rlj3\n0,1\n1\n", r"traj\.csv:3: 1 values, header has 2 columns"),
@@ -47,6 +47,32 @@ def test_bad_files_give_one_line_with_the_line_number(tmp_path: Path, text: str,
     with pytest.raises(TrajectoryError, match=msg) as e:
         read_trajectory(p, ["rlj3", "llj3"])
     assert "\n" not in str(e.value)
+
+
+@pytest.mark.parametrize("name", ["t", "time", "time_s"])
+def test_the_time_column_takes_the_names_users_write(tmp_path: Path, name: str) -> None:
+    p = _write(tmp_path, f"# period: 0.5\n{name},rlj3,llj3\n0,0.1,-0.1\n0.25,0.2,-0.2\n")
+    tr = read_trajectory(p, ["rlj3", "llj3"])
+    assert tr.joints == ("rlj3", "llj3") and tr.t.tolist() == [0, 0.25] and tr.q.tolist() == [[0.1, -0.1], [0.2, -0.2]]
+
+
+def test_the_ramp_grows_the_amplitude_around_each_offset() -> None:
+    """offset + a(t) (q - offset): the posture from the first step, the swing from 0 to full."""
+    from sim.trajectory import Trajectory, ramp_amplitude
+    t = np.arange(100) * 0.01
+    q = np.stack([0.5 + 0.2 * np.sin(2 * np.pi * t), -0.3 + 0.1 * np.cos(2 * np.pi * t)], axis=1)
+    tr = Trajectory(("rlj4", "hj1"), t, q)
+    names = ("hj1", "hj2", "rlj4")
+    off = tr.offset_targets(names)
+    np.testing.assert_allclose(off, [-0.3, 0.0, 0.5], atol=1e-12)   # the means of whole periods
+    times = np.array([0.0, 0.25, 0.5, 1.0, 2.0])
+    full = tr.targets(names, times)
+    got = ramp_amplitude(full, off, times, 1.0)
+    np.testing.assert_allclose(got[0], off)                          # t = 0: the posture, no swing
+    np.testing.assert_allclose(got[2], off + 0.5 * (full[2] - off))  # half way: half the swing
+    np.testing.assert_allclose(got[3:], full[3:])                    # from ramp_s on: the file
+    assert got[1, 2] == pytest.approx(0.5 + 0.25 * 0.2)              # rlj4 at 0.25 s: 0.5 + 0.25 * 0.2 sin(pi/2)
+    np.testing.assert_array_equal(ramp_amplitude(full, off, times, 0.0), full)
 
 
 def test_replay_drives_the_named_joints_and_holds_the_rest(tmp_path: Path) -> None:
