@@ -53,6 +53,9 @@ class WorldOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise bad(name, "must be a finite number >= 0")
+        if not self.servo_kp * self.dt < 2.0:
+            # q += kp dt (target - q) per step: overshoots for kp dt > 1, diverges for kp dt >= 2
+            raise bad("servo_kp", f"kp dt must be < 2 (the P servo diverges), i.e. < {2.0 / self.dt:g} 1/s at dt {self.dt:g} s")
         if self.solver not in SOLVERS:
             raise bad("solver", f"must be one of {', '.join(SOLVERS)}")
         if not 1 <= self.max_contacts <= 4:

@@ -84,6 +84,8 @@ class HeadingParams:
             raise HeadingError(f"{where}: must be an object with gain, gain_i, u_max")
         try:
             return HeadingParams(float(d["gain"]), float(d["gain_i"]), float(d["u_max"]))
+        except HeadingError:
+            raise   # already one line that names the value
         except (KeyError, TypeError, ValueError) as e:
             raise HeadingError(f"{where}: needs numbers gain, gain_i, u_max ({type(e).__name__}: {e})") from None
 

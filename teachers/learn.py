@@ -41,7 +41,7 @@ from teachers import atomic
 from teachers.metrics import MIN_AMPLITUDE_RAD, amplitude, phase_drift, rms_percent, window_omegas
 from teachers.nao_joints import JOINTS
 from teachers.playback import LoopedTeacher
-from teachers.teacher_file import Teacher, TeacherFileError, read_teacher
+from teachers.teacher_file import Teacher, TeacherFileError, check_ticks, read_teacher
 from teachers.firmware import enum_names
 from teachers.trace import LearnTrace
 
@@ -461,8 +461,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     opts = LearnOptions(tick_ms=args.tick_ms, substeps=args.substeps, max_learn_s=args.max_learn_s, free_s=args.free_s,
                         harmonics=args.harmonics, rhythm_joint=args.rhythm_joint, progress=not args.no_progress,
                         layout=args.layout)
-    if teacher.period < 4 * opts.tick_ms / 1000.0:
-        print(f"learn: the teacher's period {teacher.period:.4g} s is under 4 ticks of {opts.tick_ms:g} ms; use a shorter --tick-ms", file=sys.stderr)
+    try:
+        check_ticks(teacher, opts.tick_ms / 1000.0, max_omega=None)   # offline: no bus in between
+    except TeacherFileError as exc:
+        print(f"{exc}; use a shorter --tick-ms", file=sys.stderr)
         return 2
     try:
         from teachers.firmware import load

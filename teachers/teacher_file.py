@@ -12,14 +12,16 @@ import argparse
 import math
 import os
 import re
+import stat
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
+from sim.trajectory import TIME_COLUMNS   # "t", "time", "time_s": the names sim replay takes too
 from teachers import atomic
 from teachers.nao_joints import JOINT_NAMES, JOINTS
 from teachers.period import estimate_period
@@ -36,6 +38,16 @@ MIN_PERIODS = 2.0
 MIN_SAMPLES_PER_PERIOD = 8
 # Joint limits are checked with this slack (rad): values written at the limit must pass.
 LIMIT_SLACK_RAD = 1e-6
+# Size bounds, checked before reading and while parsing: 22 joints sampled at 1 ms for 4 minutes
+# fit (about 55 MB); a file 10 times that is a mistake, and reading one must not take gigabytes.
+MAX_FILE_BYTES = 64 * 2**20
+MAX_ROWS = 1_000_000
+# The controller sees the teacher once per tick: fewer ticks per period than this cannot carry
+# offset + several harmonics (the same bound as MIN_SAMPLES_PER_PERIOD for the file's own samples),
+# and the learned frequency travels in CTRL_STATUS.omega, 0..65.535 rad/s (firmware/proto/cpgwalk.dbc).
+MIN_TICKS_PER_PERIOD = 8
+MAX_OMEGA_RAD_S = 65.535
+_ROW_CHUNK = 65536   # rows are parsed into float arrays of this many rows, not Python lists
 
 _KEY_RE = re.compile(r"^([A-Za-z_][A-Za-z0-9_.-]*)\s*:\s*(.*)$")
 _NUMBER_RE = re.compile(r"^[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?$")
@@ -90,6 +102,7 @@ class Teacher:
     metadata: dict[str, str] = field(default_factory=dict)  # every other '# key: value'
     period_measured: float | None = None  # s, from the autocorrelation (None if not measured)
     path: str | None = None
+    metadata_lines: dict[str, int] = field(default_factory=dict)  # key -> its 1-based line (errors)
 
     def __post_init__(self) -> None:
         t = np.ascontiguousarray(self.t, dtype=np.float64)
@@ -129,16 +142,52 @@ class Teacher:
 
 # ----------------------------------------------------------------------------------------- reader
 def read_teacher(path: str | os.PathLike[str]) -> Teacher:
-    """Read and validate a teacher file; raises a TeacherFileError (one line) on any problem."""
+    """Read and validate a teacher file; raises a TeacherFileError (one line) on any problem.
+    The size is checked before anything is read (MAX_FILE_BYTES), and only a regular file is
+    opened (a FIFO or a device would block or never end)."""
     try:
-        data = Path(path).read_bytes()
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+            raise TeacherFormatError(path, None, f"{kind}; a teacher is a CSV file")
+        _check_size(st.st_size, path)
+        with open(path, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)   # bounded even if it grew since the stat
     except OSError as exc:
         raise TeacherFormatError(path, None, f"cannot read the file ({exc.strerror or exc})") from None
     return parse_teacher(data, path)
 
 
+def _check_size(n_bytes: int, path: str | os.PathLike[str]) -> None:
+    if n_bytes > MAX_FILE_BYTES:
+        raise TeacherFormatError(
+            path, None, f"{n_bytes} bytes ({n_bytes / 2**20:.0f} MiB): a teacher file may have at most "
+                        f"{MAX_FILE_BYTES // 2**20} MiB and {MAX_ROWS} rows (a few periods are enough; it is looped)")
+
+
+def check_ticks(teacher: Teacher, tick_s: float, max_omega: float | None = MAX_OMEGA_RAD_S) -> None:
+    """Refuse a teacher the controller cannot follow at this tick (s): fewer than
+    MIN_TICKS_PER_PERIOD ticks per period, or (on the bus) a frequency beyond CTRL_STATUS.omega's
+    range, max_omega rad/s (None: no such limit, e.g. the core run offline)."""
+    line = teacher.metadata_lines.get("period")
+    n = teacher.period / tick_s
+    if n < MIN_TICKS_PER_PERIOD:
+        raise TeacherPeriodError(
+            teacher.path or "<teacher>", line,
+            f"period {teacher.period:.4g} s ({1 / teacher.period:.3g} Hz) is only {n:.3g} controller ticks of "
+            f"{tick_s * 1000:g} ms; the controller needs at least {MIN_TICKS_PER_PERIOD} ticks per period "
+            f"(a period of at least {MIN_TICKS_PER_PERIOD * tick_s:.3g} s at this tick)")
+    omega = 2 * math.pi / teacher.period
+    if max_omega is not None and omega > max_omega:
+        raise TeacherPeriodError(
+            teacher.path or "<teacher>", line,
+            f"period {teacher.period:.4g} s is omega = {omega:.4g} rad/s, beyond the {max_omega:g} rad/s "
+            f"the controller reports on the bus (CTRL_STATUS.omega)")
+
+
 def parse_teacher(data: bytes | str, path: str | os.PathLike[str] = "<teacher>") -> Teacher:
     """Parse the text of a teacher file; `path` is only used to name the file in errors."""
+    _check_size(len(data), path)
     if isinstance(data, bytes):
         try:
             text = data.decode("utf-8")
@@ -149,11 +198,11 @@ def parse_teacher(data: bytes | str, path: str | os.PathLike[str] = "<teacher>")
         text = data
     if text.startswith("\ufeff"):  # a BOM from a spreadsheet export
         text = text[1:]
-    lines = text.splitlines()
-    meta, meta_lines, header_idx = _parse_preamble(lines, path)
-    if header_idx is None:
-        raise TeacherFormatError(path, max(1, len(lines)), "no header row 't,<joint names>' found")
-    joints = _parse_header(lines[header_idx], header_idx + 1, path)
+    lines = _lines(text)
+    meta, meta_lines, header_idx, header = _parse_preamble(lines, path)
+    if header is None:
+        raise TeacherFormatError(path, max(1, header_idx), "no header row 't,<joint names>' found")
+    joints = _parse_header(header, header_idx + 1, path)
     t, q, row_lines = _parse_rows(lines, header_idx, joints, path)
 
     fmt = meta.pop("format", None)
@@ -185,21 +234,42 @@ def parse_teacher(data: bytes | str, path: str | os.PathLike[str] = "<teacher>")
                 path, meta_lines["period"], f"declared period {declared:g} s, but the data repeat every {est.period:.4g} s"
             )
         period = declared
+    from teachers.metadata import check_metadata   # the JSON values (posture, open_loop, ...)
+    check_metadata(meta, meta_lines, path)
     return Teacher(
         joints=joints, t=t, q=q, period=period, metadata=meta,
         period_measured=None if est is None else est.period, path=str(path),
+        metadata_lines={k: v for k, v in meta_lines.items() if k in meta or k == "period"},
     )
 
 
-def _parse_preamble(lines: Sequence[str], path: str | os.PathLike[str]) -> tuple[dict[str, str], dict[str, int], int | None]:
+def _lines(text: str) -> Iterator[str]:
+    """The lines of `text` one at a time (\n, \r\n or \r ends), never a list of every line of a
+    large file (and no io.StringIO, which holds 4 bytes a character)."""
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    pos, end = 0, len(text)
+    while pos < end:
+        nl = text.find("\n", pos)
+        if nl < 0:
+            yield text[pos:]
+            return
+        yield text[pos:nl]
+        pos = nl + 1
+
+
+def _parse_preamble(lines: Iterator[str], path: str | os.PathLike[str]) -> tuple[dict[str, str], dict[str, int], int, str | None]:
+    """The '# key: value' lines up to the header row. Returns (metadata, key -> line, index of the
+    header row (or of the last line when there is none), the header row or None)."""
     meta: dict[str, str] = {}
     where: dict[str, int] = {}
+    idx = -1
     for idx, raw in enumerate(lines):
         s = raw.strip()
         if not s:
             continue
         if not s.startswith("#"):
-            return meta, where, idx
+            return meta, where, idx, raw
         m = _KEY_RE.match(s[1:].strip())
         if m is None:
             continue  # a free comment
@@ -208,15 +278,15 @@ def _parse_preamble(lines: Sequence[str], path: str | os.PathLike[str]) -> tuple
             raise TeacherMetadataError(path, idx + 1, f"'{key}' given twice (first on line {where[key]})")
         meta[key] = value
         where[key] = idx + 1
-    return meta, where, None
+    return meta, where, idx + 1, None
 
 
 def _parse_header(raw: str, lineno: int, path: str | os.PathLike[str]) -> tuple[str, ...]:
     cols = [c.strip() for c in raw.split(",")]
-    if cols[0] != "t":
+    if cols[0] not in TIME_COLUMNS:
         if _NUMBER_RE.match(cols[0]):
             raise TeacherFormatError(path, lineno, "data before the header row: the first line after the '#' lines must be 't,<joint names>'")
-        raise TeacherColumnError(path, lineno, f"the first column must be the time 't', not {cols[0]!r}")
+        raise TeacherColumnError(path, lineno, f"the first column must be the time 't' (or 'time', 'time_s'), not {cols[0]!r}")
     if len(cols) < 2:
         raise TeacherColumnError(path, lineno, "the header names no joint columns after 't'")
     seen: dict[str, int] = {}
@@ -250,19 +320,25 @@ def _parse_number(field_text: str, column: str, lineno: int, path: str | os.Path
 
 
 def _parse_rows(
-    lines: Sequence[str], header_idx: int, joints: tuple[str, ...], path: str | os.PathLike[str]
+    lines: Iterator[str], header_idx: int, joints: tuple[str, ...], path: str | os.PathLike[str]
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], list[int]]:
+    """The data rows after the header (the rest of `lines`), parsed into float arrays chunk by
+    chunk. Returns (t, q, [first row's line, last row's line])."""
     names = ("t",) + joints
     ncol = len(names)
     limits = [(JOINTS[j].lower_rad - LIMIT_SLACK_RAD, JOINTS[j].upper_rad + LIMIT_SLACK_RAD) for j in joints]
-    values: list[list[float]] = []
-    row_lines: list[int] = []
+    chunks: list[npt.NDArray[np.float64]] = []
+    buf = np.empty((_ROW_CHUNK, ncol))
+    n_buf = n_rows = 0
+    first_line = last_line = 0
     t_prev = t_first = step0 = math.nan
-    for idx in range(header_idx + 1, len(lines)):
-        s = lines[idx].strip()
+    for idx, raw in enumerate(lines, start=header_idx + 1):
+        s = raw.strip()
         if not s or s.startswith("#"):
             continue  # blank lines and comments are allowed between rows
         lineno = idx + 1
+        if n_rows >= MAX_ROWS:
+            raise TeacherFormatError(path, lineno, f"more than {MAX_ROWS} data rows (a few periods are enough; it is looped)")
         fields = s.split(",")
         if len(fields) < ncol:
             missing = ", ".join(names[len(fields):])
@@ -271,7 +347,7 @@ def _parse_rows(
             raise TeacherColumnError(path, lineno, f"extra column: {len(fields)} values for {ncol} columns ({', '.join(names)})")
         row = [_parse_number(f, c, lineno, path) for f, c in zip(fields, names)]
         t = row[0]
-        if values:
+        if n_rows:
             if not t > t_prev:
                 raise TeacherTimeError(path, lineno, f"time does not increase: t = {t:.9g} s after t = {t_prev:.9g} s")
             step = t - t_prev
@@ -279,11 +355,12 @@ def _parse_rows(
                 step0 = step
             elif abs(step - step0) > STEP_REL_TOL * step0 + STEP_ABS_TOL:
                 raise TeacherTimeError(path, lineno, f"non-uniform time step: {step:.9g} s here, {step0:.9g} s at the start")
-            elif abs((t - t_first) - len(values) * step0) > 0.5 * step0:
+            elif abs((t - t_first) - n_rows * step0) > 0.5 * step0:
                 # small per-step differences that add up to a lost or extra sample
-                raise TeacherTimeError(path, lineno, f"time drifts off the uniform grid: t = {t:.9g} s, expected {t_first + len(values) * step0:.9g} s")
+                raise TeacherTimeError(path, lineno, f"time drifts off the uniform grid: t = {t:.9g} s, expected {t_first + n_rows * step0:.9g} s")
         else:
             t_first = t
+            first_line = lineno
         for j, (v, (lo, hi)) in enumerate(zip(row[1:], limits)):
             if not lo <= v <= hi:
                 spec = JOINTS[joints[j]]
@@ -292,12 +369,18 @@ def _parse_rows(
                     f"{joints[j]} = {v:.6g} rad is outside the joint's limits [{spec.lower_rad:.4f}, {spec.upper_rad:.4f}] rad",
                 )
         t_prev = t
-        values.append(row)
-        row_lines.append(lineno)
-    if len(values) < 2:
-        raise TeacherPeriodError(path, row_lines[-1] if row_lines else header_idx + 1, f"too short: {len(values)} data row(s); a teacher needs at least {MIN_PERIODS:g} periods")
-    arr = np.asarray(values, dtype=np.float64)
-    return arr[:, 0].copy(), arr[:, 1:].copy(), row_lines
+        buf[n_buf] = row
+        n_buf += 1
+        n_rows += 1
+        last_line = lineno
+        if n_buf == _ROW_CHUNK:
+            chunks.append(buf)
+            buf = np.empty((_ROW_CHUNK, ncol))
+            n_buf = 0
+    if n_rows < 2:
+        raise TeacherPeriodError(path, last_line or header_idx + 1, f"too short: {n_rows} data row(s); a teacher needs at least {MIN_PERIODS:g} periods")
+    arr = np.concatenate(chunks + [buf[:n_buf]]) if chunks else buf[:n_buf]
+    return arr[:, 0].copy(), arr[:, 1:].copy(), [first_line, last_line]
 
 
 def _parse_period_value(value: str, lineno: int, path: str | os.PathLike[str]) -> float:
@@ -383,4 +466,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run the package's module, not this __main__ copy: one set of error classes (teachers.metadata
+    # raises teachers.teacher_file's)
+    from teachers.teacher_file import main as _main
+    sys.exit(_main())

@@ -32,7 +32,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from teachers.heading import HeadingParams, HeadingReflex, from_metadata, quantize_gyro
+from teachers import metadata
+from teachers.heading import HeadingParams, HeadingReflex, quantize_gyro
 
 LEG_JOINTS = tuple(f"{s}lj{k}" for s in "rl" for k in range(1, 7))
 GOAL_DISTANCE_M = 25.0
@@ -180,7 +181,7 @@ def teacher_targets(teacher, joint_names: Sequence[str]) -> TargetFn:  # noqa: A
     (JSON {joint: rad}) on the other joints, 0 where neither says anything."""
     from teachers.playback import LoopedTeacher
     looped = LoopedTeacher(teacher)
-    posture = json.loads(teacher.metadata.get("posture", "{}"))
+    posture = metadata.posture(teacher)
     cols = [teacher.joints.index(n) if n in teacher.joints else -1 for n in joint_names]
 
     def fn(t: npt.NDArray[np.float64], phase0: float) -> npt.NDArray[np.float64]:
@@ -269,10 +270,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not (a.seconds > 0 and a.starts >= 1):
         print("walk_eval: --seconds must be > 0 and --starts >= 1", file=sys.stderr)
         return 2
+    if a.servo_kp is not None and not 0 < a.servo_kp < metadata.SERVO_KP_MAX:
+        print(f"walk_eval: --servo-kp must be in (0, {metadata.SERVO_KP_MAX:g}) 1/s (kp dt < 2 at the 20 ms step), "
+              f"got {a.servo_kp:g}", file=sys.stderr)
+        return 2
     try:
         if a.file.endswith(".json"):
             from teachers.gait import load_params
             gait, meta = load_params(a.file)
+            metadata.check_objects(meta, a.file)
             recorded = dict(meta.get("open_loop") or {})  # type: ignore[call-overload]
             hr = meta.get("heading_reflex")
             stored = HeadingParams.from_json(hr, f"{a.file}: heading_reflex") if hr is not None else None
@@ -280,8 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         else:
             from teachers.teacher_file import read_teacher
             tch = read_teacher(a.file)
-            recorded = json.loads(tch.metadata.get("open_loop", "{}"))
-            stored = from_metadata(tch.metadata, a.file)
+            recorded = metadata.open_loop_figures(tch)
+            stored = metadata.heading_reflex(tch)
             factory = lambda names: teacher_targets(tch, names)  # noqa: E731
         reflex = HeadingParams.parse(a.heading_reflex) if a.heading_reflex else (None if a.no_reflex else stored)
     except (ValueError, json.JSONDecodeError) as e:   # GaitError, TeacherFileError, HeadingError: one line

@@ -260,7 +260,16 @@ def test_duplicate_joint(tmp_path: Path) -> None:
 
 
 def test_header_without_time_column(tmp_path: Path) -> None:
-    expect_error(tmp_path, text(header="time,rlj3,rlj4"), TeacherColumnError, len(PREAMBLE) + 1, "first column must be the time 't', not 'time'")
+    expect_error(tmp_path, text(header="sec,rlj3,rlj4"), TeacherColumnError, len(PREAMBLE) + 1,
+                 "first column must be the time 't' (or 'time', 'time_s'), not 'sec'")
+
+
+@pytest.mark.parametrize("name", ["time", "time_s"])
+def test_the_time_column_may_be_named_time_or_time_s(tmp_path: Path, name: str) -> None:
+    """The names users write (sim replay takes the same ones): the same teacher as with 't'."""
+    a = read_teacher(write(tmp_path, text(), "t.csv"))
+    b = read_teacher(write(tmp_path, text(header=f"{name},rlj3,rlj4"), f"{name}.csv"))
+    assert b.joints == a.joints and np.array_equal(b.t, a.t) and np.array_equal(b.q, a.q)
 
 
 def test_data_without_header(tmp_path: Path) -> None:
@@ -379,3 +388,84 @@ def test_readme_example_is_what_the_reader_reads() -> None:
     t = tch.t[:3]
     np.testing.assert_allclose(tch.q[:3, 0], 0.4 + 0.25 * np.cos(w * t), atol=1e-9)
     np.testing.assert_allclose(tch.q[:3, 1], -0.8 - 0.15 * np.cos(w * t - 1.0), atol=1e-9)
+
+
+# ------------------------------------------------------------------------------- size bounds
+def test_a_file_past_the_size_bound_is_refused_before_it_is_read(tmp_path: Path) -> None:
+    """A 700 MB file (sparse: no disk used) is refused by its size alone, without reading it:
+    tracemalloc sees no allocation anywhere near the file's size (numpy reports to it too)."""
+    import tracemalloc
+
+    from teachers.teacher_file import MAX_FILE_BYTES
+    p = tmp_path / "huge.csv"
+    with open(p, "wb") as fh:
+        fh.write(text().encode())
+        fh.truncate(700 * 2**20)
+    tracemalloc.start()
+    try:
+        with pytest.raises(TeacherFormatError) as info:
+            read_teacher(p)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    msg = str(info.value)
+    assert msg.startswith(f"{p}: {700 * 2**20} bytes (700 MiB): a teacher file may have at most {MAX_FILE_BYTES // 2**20} MiB"), msg
+    assert "\n" not in msg
+    assert peak < 1 << 20, peak
+
+
+def test_too_many_rows_is_refused_at_the_row_past_the_bound(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import teachers.teacher_file as tf
+    monkeypatch.setattr(tf, "MAX_ROWS", 60)
+    expect_error(tmp_path, text(), TeacherFormatError, FIRST_ROW_LINE + 60, "more than 60 data rows")
+
+
+def test_rows_are_parsed_into_arrays_not_python_lists() -> None:
+    """200 000 rows fed to the row parser one line at a time (generated on the fly, so only the
+    parser's own allocations are traced): at most 100 bytes a row for t + 2 joints, i.e. float
+    arrays (24 bytes a row, twice while they are joined and copied out); one Python list of floats
+    per row, as before, is about 150 bytes a row before the array is even made."""
+    import tracemalloc
+
+    import teachers.teacher_file as tf
+    n, dt = 200_000, PERIOD / 25
+    lines = (f"{k * dt:.6f},{0.3 + 0.2 * math.sin(2 * math.pi * k / 25):.6f},-0.8" for k in range(n))
+    tracemalloc.start()
+    try:
+        t, q, where = tf._parse_rows(lines, 0, ("rlj3", "rlj4"), "<generated>")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert t.shape == (n,) and q.shape == (n, 2) and where == [2, n + 1]
+    assert t[-1] == pytest.approx((n - 1) * dt) and q[-1, 1] == -0.8
+    assert peak < 100 * n, peak / n
+
+
+@pytest.mark.parametrize("kind", ["dir", "fifo"])
+def test_a_directory_or_a_fifo_is_refused_without_opening_it(tmp_path: Path, kind: str) -> None:
+    p = tmp_path / "teacher.csv"
+    if kind == "dir":
+        p.mkdir()
+    else:
+        os.mkfifo(p)   # opening it for reading would block until a writer came
+    with pytest.raises(TeacherFormatError) as info:
+        read_teacher(p)
+    assert str(info.value) == f"{p}: {'a directory' if kind == 'dir' else 'not a regular file'}; a teacher is a CSV file"
+
+
+# ------------------------------------------------------------------------ ticks per period
+def test_a_teacher_too_fast_for_the_controller_tick_is_refused_with_the_numbers(tmp_path: Path) -> None:
+    """20 Hz sampled at 1 ms is a fine file (50 samples a period), but at the HIL's 20 ms tick the
+    controller would see 2.5 samples a period."""
+    from teachers.teacher_file import check_ticks
+    period, dt = 0.05, 0.001
+    body = [f"{k * dt:.6f},{0.3 + 0.2 * math.sin(2 * math.pi * k * dt / period):.6f}" for k in range(200)]
+    tch = read_teacher(write(tmp_path, text(preamble=["# period: 0.05", "# source: a 20 Hz test"], header="t,rlj3", body=body)))
+    with pytest.raises(TeacherPeriodError) as info:
+        check_ticks(tch, 0.020)
+    assert str(info.value) == (f"{tch.path}:1: period 0.05 s (20 Hz) is only 2.5 controller ticks of 20 ms; the "
+                               "controller needs at least 8 ticks per period (a period of at least 0.16 s at this tick)")
+    check_ticks(tch, 0.005, max_omega=None)   # 10 ticks a period: fine offline
+    with pytest.raises(TeacherPeriodError, match=r"omega = 125.7 rad/s, beyond the 65.535 rad/s"):
+        check_ticks(tch, 0.005)                   # but not on the bus: CTRL_STATUS.omega ends at 65.535
+    check_ticks(read_teacher(write(tmp_path, text(), "ok.csv")), 0.020)   # 0.5 s: 25 ticks
