@@ -11,7 +11,9 @@ candump -L log stamped with simulated time (so two runs give the same log), and 
   python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 20   # walk from stored parameters
   python -m hil run --sim simspark --scenario play   # the same against a running rcssserver3d (pose estimated)
 
-Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input.
+Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input,
+130 / 143 / 129 interrupted by SIGINT / SIGTERM / SIGHUP (the outputs are complete: firmware.log
+with its summary, bus.log.failed, summary.json; the same codes from `hil demo` and `hil acceptance`).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from pathlib import Path
 
 import can
 
+from hil import signals
 from hil.firmware import FW_BIN, FirmwareError
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
@@ -93,6 +96,16 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
+    with signals.handled():
+        try:
+            return _main(a)
+        except KeyboardInterrupt as e:   # between runs (the runs themselves return interrupted)
+            signum = signals.signum_of(e)
+            print(f"hil: interrupted by {signals.signal_name(signum)}", file=sys.stderr)
+            return signals.exit_status(signum)
+
+
+def _main(a: argparse.Namespace) -> int:
     if a.cmd in ("demo", "acceptance"):
         from hil import demo
         return demo.main(a, acceptance=a.cmd == "acceptance")
@@ -131,7 +144,11 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     if not res.ok:
         print(f"hil: error: {res.error}", file=sys.stderr)
-        return 130 if res.error == "interrupted" else 1
+        return signals.exit_status(res.interrupted) if res.interrupted is not None else 1
+    late = signals.pending()
+    if late is not None:   # it came while the outputs were written: they are complete
+        print(f"hil: interrupted by {signals.signal_name(late)} after the run had completed", file=sys.stderr)
+        return signals.exit_status(late)
     return 0
 
 

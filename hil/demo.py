@@ -38,9 +38,12 @@ above), reflex.png (the heading reflex: its estimate against the true heading, t
 targets, the lateral offset; when the teacher walks with one), acceptance_paths.png (with --starts). The last line of output is the summary line:
 `walked <D> m in <T> s (<V> m/s), lateral drift <L> m, falls <N>`.
 
+An earlier run's outputs in the same --out are moved into <out>/previous/ first (hil/outputs.py).
+
 Exit status: 0 done (`acceptance`: and every start passed; `demo` reports the verdicts but does not
 fail on them), 1 a run failed (or, for `acceptance`, a start failed), 2 bad usage or input, 3 the
-controller did not reach free running within --learn-s.
+controller did not reach free running within --learn-s, 130 / 143 / 129 interrupted by SIGINT /
+SIGTERM / SIGHUP (as `hil run`: the interrupted run's outputs are complete).
 """
 from __future__ import annotations
 
@@ -48,7 +51,6 @@ import argparse
 import dataclasses
 import json
 import math
-import os
 import sys
 import time
 from pathlib import Path
@@ -56,6 +58,7 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from hil import outputs, signals
 from sim.bus.protocol import REPO_ROOT
 
 EXAMPLE_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
@@ -63,6 +66,11 @@ WALK_TEACHER = REPO_ROOT / "teachers" / "walk6.csv"
 GOAL_M = 25.0
 MAX_DRIFT_M = 1.5
 MIN_SPEED = 0.8
+# what each part of the demo writes into --out (`acceptance` alone reads learn/nv and learned.json):
+# an earlier run's are moved into <out>/previous/ first (hil/outputs.py), never mixed with a new run's
+LEARN_OUTPUTS = ("learn", "learned.json", "teacher_cpg.csv", "fig2_rhythm.png", "handover.png")
+WALK_OUTPUTS = ("walk", "demo.json", "fig3_joints.png", "fig5_strip.png", "path.png", "reflex.png")
+ACCEPTANCE_OUTPUTS = ("start*", "acceptance.json", "acceptance_paths.png")
 
 
 def default_teacher() -> Path:
@@ -161,9 +169,10 @@ def cpg_teacher(tch: Any, out: Path) -> tuple[Any, Path, list[str]]:
     column is learned as the readout's offset alone (error 0), so the controller holds it.
     Returns (teacher, its file, the held joints); the file is the original when nothing is added."""
     import dataclasses as dc
+    from teachers import metadata
     from teachers.teacher_file import write_teacher
-    posture = json.loads(tch.metadata.get("posture", "{}") or "{}")
-    held = [j for j, v in posture.items() if j not in tch.joints and abs(float(v)) > 1e-9]
+    posture = metadata.posture(tch)
+    held = [j for j, v in posture.items() if j not in tch.joints and abs(v) > 1e-9]
     if not held:
         return tch, Path(tch.path), []
     from sim.bus.protocol import Protocol
@@ -181,21 +190,15 @@ def cpg_teacher(tch: Any, out: Path) -> tuple[Any, Path, list[str]]:
 
 def teacher_servo_kp(tch: Any) -> Optional[float]:
     """The servo gain the teacher was tuned and measured with (its open_loop metadata), if any."""
-    try:
-        v = json.loads(tch.metadata.get("open_loop", "{}")).get("servo_kp")
-    except (ValueError, AttributeError):
-        return None
-    return float(v) if v is not None else None
+    from teachers import metadata
+    return metadata.servo_kp(tch)
 
 
 def teacher_reflex(tch: Any) -> Any:
     """The heading reflex the teacher was tuned and measured with (its heading_reflex metadata:
     teachers.heading.HeadingParams), or None for a teacher that walks open loop."""
-    from teachers.heading import HeadingError, from_metadata
-    try:
-        return from_metadata(tch.metadata, str(tch.path))
-    except HeadingError as e:
-        raise DemoError(str(e), 2) from None
+    from teachers import metadata
+    return metadata.heading_reflex(tch)
 
 
 def reflex_fw_args(o: DemoOptions) -> tuple[str, ...]:
@@ -273,6 +276,8 @@ def learn(o: DemoOptions, tch: Any) -> Learned:
     res = run_hil(cfg, on_tick=on_tick)
     for line in res.lines:
         _say("  " + line)
+    if res.interrupted is not None:
+        raise signals.Interrupted(res.interrupted)   # its outputs are complete; the demo stops
     if not res.ok:
         raise DemoError(f"learning run failed: {res.error}")
     if state["t_free"] is None:
@@ -328,14 +333,8 @@ def handover_figures(bt: Any, joints: Sequence[str], full: np.ndarray, t_free: f
 # ---------------------------------------------------------------------------------------- walk
 def teacher_ramp_s(tch: Any) -> float:
     """The blend-in time the teacher was evaluated with (its open_loop, else search metadata), else 1 s."""
-    for key in ("open_loop", "search"):
-        try:
-            v = json.loads(tch.metadata.get(key, "{}")).get("ramp_s")
-        except (ValueError, AttributeError):
-            v = None
-        if v:
-            return float(v)
-    return 1.0
+    from teachers import metadata
+    return metadata.ramp_s(tch, 1.0)
 
 
 def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_store: float, out: Path, label: str,
@@ -380,8 +379,10 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
     w0 = time.perf_counter()
     res = run_hil(cfg)
     wall = time.perf_counter() - w0
+    if res.interrupted is not None:
+        raise signals.Interrupted(res.interrupted)
     if not res.ok:
-        raise DemoError(f"walk {label} failed: {res.error}")
+        raise DemoError(f"{'the walk' if label == 'walk' else 'the walk from ' + label} failed: {res.error}")
     s = res.summary
     tg = np.array([x[5] for x in res.trace]) if res.trace else np.zeros((0, len(joints)))
     if soft is not None:
@@ -539,11 +540,19 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     from sim import render
     from sim.record import load_recording
     from teachers.playback import LoopedTeacher
+    from teachers import atomic
     from teachers.plots import plot_fig2
     from teachers.walk_eval import start_conditions
 
-    src = _teacher(o.teacher)
+    from hil.run import RunConfig
+    from teachers.teacher_file import check_ticks
+    src = _teacher(o.teacher)   # its metadata are checked as it is read (teachers/metadata.py)
+    check_ticks(src, RunConfig.tick_s)   # before anything is written: the controller's tick
     o.out.mkdir(parents=True, exist_ok=True)
+    moved = outputs.set_aside(o.out, (LEARN_OUTPUTS if do_learn else ()) + (WALK_OUTPUTS if do_walk else ())
+                              + ACCEPTANCE_OUTPUTS)
+    if moved:
+        _say(f"demo: the earlier run's outputs in {o.out} moved to {o.out / outputs.PREVIOUS}/")
     tch, taught, held = cpg_teacher(src, o.out) if o.hold_posture else (src, Path(o.teacher), [])
     o = dataclasses.replace(o, teacher=taught, servo_kp=o.servo_kp if o.servo_kp is not None else teacher_servo_kp(src),
                             heading_reflex=teacher_reflex(src) if o.reflex else None)
@@ -586,9 +595,8 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         handover_plot(learned, [j for j in joints if j not in held], o.out / "handover.png")
         nv_dir, posture, t_store = learned.nv_dir, learned.start_posture, learned.t_store
         meta = {"posture": posture, "t_store": t_store, "teacher": str(o.teacher), "period": tch.period}
-        tmp = o.out / ".learned.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, o.out / "learned.json")
+        with signals.deferred():
+            atomic.write_text(o.out / "learned.json", json.dumps(meta, indent=2))
     else:
         nv_dir = o.nv_dir or (o.out / "learn" / "nv")
         mpath = nv_dir.parent.parent / "learned.json"
@@ -609,6 +617,10 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         main_walk = walk(o, tch, nv_dir, posture, t_store, o.out / "walk", "walk")
         for line in main_walk.lines:
             _say("  " + line)
+        if main_walk.time < main_walk.t_cpg + 0.02 - 1e-9:   # not one tick on the CPG alone
+            how = f"fell at {main_walk.time:.2f} s" if main_walk.fell else f"ended at {main_walk.time:.2f} s (--walk-s)"
+            raise DemoError(f"the walk {how}, before the stored CPG took over at {main_walk.t_cpg:.2f} s (the soft "
+                            f"start's blend-in): nothing was walked on the CPG alone; see {main_walk.out}")
         rec = load_recording(main_walk.out / "run.npz")
         render.snapshot_strip(rec, o.out / "fig5_strip.png", n=8)
         render.path_plot(rec, o.out / "path.png",
@@ -674,9 +686,8 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                                 "best_speed": best.speed}
         _say(f"demo: acceptance {passed}/{len(walks)} passed; best speed {best.speed:.3f} m/s ({best.label})")
     name = "demo.json" if (do_learn or do_walk) else "acceptance.json"   # acceptance alone keeps demo.json
-    tmp = o.out / f".{name}.tmp"
-    tmp.write_text(json.dumps(report, indent=2, default=str) + "\n")
-    os.replace(tmp, o.out / name)
+    with signals.deferred():
+        atomic.write_text(o.out / name, json.dumps(report, indent=2, default=str) + "\n")
     _say(f"demo: wrote {o.out}/{name} and the figures in {o.out}")
     if main_walk is not None:
         print(main_walk.line(), flush=True)
@@ -748,6 +759,11 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
     if not acceptance and not (0 < args.learn_s <= 3600 and 0 <= args.after <= 60 and 0 <= args.start_phase < 1):
         print("hil demo: error: --learn-s in (0, 3600], --after in [0, 60], --start-phase in [0, 1)", file=sys.stderr)
         return 2
+    from teachers.metadata import SERVO_KP_MAX
+    if args.servo_kp is not None and not 0 < args.servo_kp < SERVO_KP_MAX:
+        print(f"hil demo: error: --servo-kp must be in (0, {SERVO_KP_MAX:g}) 1/s (kp dt < 2 at the 20 ms step), "
+              f"got {args.servo_kp:g}", file=sys.stderr)
+        return 2
     o = DemoOptions(teacher=teacher, out=args.out, starts=args.starts, seed=args.seed, walk_m=args.walk_m,
                     walk_s=args.walk_s, settle_s=args.settle, bus=args.bus, port=args.port, gif=args.gif,
                     progress=not args.no_progress, hold_posture=not args.no_hold_posture,
@@ -758,7 +774,14 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
     else:
         o.learn_on, o.learn_s, o.after_s, o.start_phase = args.learn_on, args.learn_s, args.after, args.start_phase
     try:
-        rc, _ = run_demo(o, do_learn=not acceptance, do_walk=not acceptance, acceptance_fails=acceptance)
+        with signals.armed():   # between the runs too (plots, comparisons); the runs defer their clean-up
+            rc, _ = run_demo(o, do_learn=not acceptance, do_walk=not acceptance, acceptance_fails=acceptance)
+    except KeyboardInterrupt as e:   # Ctrl-C, SIGTERM, SIGHUP (hil/signals.py)
+        signum = signals.signum_of(e)
+        print(f"hil demo: interrupted by {signals.signal_name(signum)}; the runs so far left their outputs in "
+              f"{o.out} (an interrupted run: firmware.log, bus.log.failed, summary.json); no {'acceptance' if acceptance else 'demo'}.json",
+              file=sys.stderr)
+        return signals.exit_status(signum)
     except TeacherFileError as e:
         print(f"hil demo: error: {e}", file=sys.stderr)
         return 2

@@ -17,6 +17,10 @@ from typing import Optional, Sequence
 from sim.bus.protocol import REPO_ROOT
 
 FW_BIN = REPO_ROOT / "build" / "firmware" / "host" / "cpgwalk-fw"
+# cpgwalk-fw writes one line per event to stderr as "cpgwalk-fw: <level>: <text>", level one of
+# debug, info, warn, error (firmware/port/host/host_main.c, say() and port_log()); the errors are
+# the lines that say why it stopped
+ERROR_PREFIX = "cpgwalk-fw: error: "
 _PR_SET_PDEATHSIG = 1
 
 
@@ -49,21 +53,29 @@ class Firmware:
         self.returncode: Optional[int] = None
 
     def alive_problem(self) -> Optional[str]:
-        """None while running; else a one-line reason (exit status and its last log line)."""
+        """None while running; else a one-line reason: the exit status (the signal that killed it)
+        and the firmware's last error line, never an unrelated info or warning line."""
         rc = self.proc.poll()
         if rc is None:
             return None
         self.returncode = rc
-        last = self.last_error_line()
-        return f"firmware process {self.pid} exited with status {rc}" + (f" ({last})" if last else "")
+        how = f"exited with status {rc}"
+        if rc < 0:
+            try:
+                how += f" (killed by {signal.Signals(-rc).name})"
+            except ValueError:
+                pass
+        err = self.last_error_line()
+        return f"firmware process {self.pid} {how}" + (f": {err}" if err else f", no error line in {self.stderr_path}")
 
     def last_error_line(self) -> str:
+        """The last line cpgwalk-fw marked as an error (ERROR_PREFIX), or "" if it printed none."""
         try:
-            lines = [l for l in self.stderr_path.read_text(errors="replace").splitlines() if l.strip()]
+            text = self.stderr_path.read_text(errors="replace")
         except OSError:
             return ""
-        errs = [l for l in lines if ": error: " in l]
-        return (errs or lines or [""])[-1].strip()
+        errs = [ln.strip() for ln in text.splitlines() if ln.startswith(ERROR_PREFIX)]
+        return errs[-1] if errs else ""
 
     def wait(self, timeout: float) -> Optional[int]:
         try:

@@ -72,6 +72,8 @@ def status_plot(path: Path, trace: list, joints: tuple[str, ...], scenario: str)
 
 def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
     L = [f"hil: {s['scenario']} ({s['timing']}) on {s['bus']} ({s['bus_choice']})"]
+    if s.get("previous_run_moved_to"):
+        L.append(f"hil: the earlier run's outputs in this folder moved to {s['previous_run_moved_to']}")
     if s.get("teacher"):
         L.append(f"hil: teacher {s['teacher']}, CPG joints {' '.join(s['cpg_joints'])}")
     tps = s.get("ticks_per_wall_s")

@@ -2,7 +2,11 @@
 
 `run_hil(RunConfig(...))` returns a `RunResult`; `python -m hil run` is its command line. Every exit
 path ends the firmware process by its PID and closes the bus; the bus log is renamed into place
-only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`).
+only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`). The
+earlier run's outputs in the same folder are first moved into `<out>/previous/` (hil/outputs.py),
+so a folder never mixes two runs. SIGINT, SIGTERM and SIGHUP (under hil.signals.handled(), as the
+command line runs it) end the tick loop like Ctrl-C: the firmware is stopped (its summary kept),
+the log kept as `bus.log.failed`, summary.json written, `RunResult.interrupted` says which signal.
 """
 from __future__ import annotations
 
@@ -16,6 +20,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
 from hil.report import pictures, summary_lines
@@ -31,6 +36,10 @@ DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmwa
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
 # teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
 DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
+# what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
+# learned parameters from run to run, as a controller's flash would)
+RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
+               "strip.png", "path.png", "status.png", "run.gif")
 
 
 @dataclasses.dataclass
@@ -87,14 +96,16 @@ class RunResult:
     log_path: Optional[Path]
     firmware_pid: Optional[int] = None
     trace: list = dataclasses.field(default_factory=list)   # per tick: t, mode, omega, K, error, targets, teacher
+    interrupted: Optional[int] = None   # the signal that ended the run (hil/signals.py), if one did
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
     from teachers.playback import LoopedTeacher
     path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
     if path is not None:
-        from teachers.teacher_file import read_teacher
+        from teachers.teacher_file import check_ticks, read_teacher
         tch = read_teacher(path)
+        check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
         src = str(path)
     else:
         from teachers.make_synthetic import make_teacher
@@ -105,8 +116,12 @@ def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
 
 def _atomic_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 SIMS = ("ode", "simspark")
@@ -128,6 +143,13 @@ def _server_world(cfg: RunConfig) -> Any:
 
 
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
+    """One run. Signals (under hil.signals.handled()) interrupt only its tick loop; the set-up,
+    the clean-up and the outputs run to their end."""
+    with signals.deferred():
+        return _run(cfg, on_tick)
+
+
+def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
     from sim.record import Recorder
     from sim.rollout import outcome
     from sim.world import SimulationError, World
@@ -145,6 +167,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
+    set_aside = outputs.set_aside(out, RUN_OUTPUTS)   # the earlier run's outputs -> out/previous/
     nv_dir = cfg.nv_dir or (out / "nv")
     nv_dir.mkdir(parents=True, exist_ok=True)
     scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
@@ -193,85 +216,91 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     drv: Any = None
     t_run: Optional[float] = None
     stopped_early = False
+    interrupted: Optional[int] = None
     try:
-        nodes = BusNodes(proto, tick_s=cfg.tick_s)
-        cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
-        from tqdm import tqdm
-        bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
-                   disable=not (cfg.progress and sys.stderr.isatty()))
+        with signals.armed():   # a signal raises Interrupted here (hil/signals.py)
+            nodes = BusNodes(proto, tick_s=cfg.tick_s)
+            cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
+            from tqdm import tqdm
+            bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
+                       disable=not (cfg.progress and sys.stderr.isatty()))
 
-        def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
-            st = a.status
-            trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
-                          [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
-            scen.on_tick(a)
-            if on_tick is not None:
-                on_tick(a)
-            bar.update(1)
+            def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
+                st = a.status
+                trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
+                              [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
+                scen.on_tick(a)
+                if on_tick is not None:
+                    on_tick(a)
+                bar.update(1)
 
-        try:
-            if cfg.realtime:
-                sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
-                                    peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
-                drv = sdrv
-                sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                    sdrv.peer_alive = fw.alive_problem
-                t_run = time.perf_counter()
-                sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
+            try:
+                if cfg.realtime:
+                    sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
+                                        peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
+                    drv = sdrv
+                    sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
+                    if not cfg.external_controller:
+                        fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                        sdrv.peer_alive = fw.alive_problem
+                    t_run = time.perf_counter()
+                    sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
 
-                def rt_extra(k: int, echo: int, t: float) -> list:
-                    sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
-                    return scen.extra(k, echo, t)
+                    def rt_extra(k: int, echo: int, t: float) -> list:
+                        sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
+                        return scen.extra(k, echo, t)
 
-                def rt_tick(info: dict) -> None:
-                    nonlocal t_fault
-                    st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
-                    a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
-                    sp = nodes.setpoints
-                    record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
-                    if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)
-                        t_fault = time.perf_counter()
+                    def rt_tick(info: dict) -> None:
+                        nonlocal t_fault
+                        st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
+                        a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
+                        sp = nodes.setpoints
+                        record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
+                        if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
+                            os.kill(fw.pid, cfg.kill_signal)
+                            t_fault = time.perf_counter()
 
-                sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
-            else:
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
-                ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
-                                      peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                      peer_alive=fw.alive_problem if fw is not None else None)
-                drv = ldrv
-                ldrv.connect()
-                t_run = time.perf_counter()
-                for k in range(1, n_ticks + 1):
-                    if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
-                        t_fault = time.perf_counter()
-                    if cfg.before_tick is not None:
-                        cfg.before_tick(k, world)
-                    sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
-                    a = ldrv.tick(scen.extra if cfg.extra is None
-                                  else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
-                    record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
-                    if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
-                        stopped_early = True
-                        break
-                ldrv.flush()
-        finally:
-            bar.close()
-            if t_run is not None:
-                wall_run = time.perf_counter() - t_run
+                    sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
+                else:
+                    if not cfg.external_controller:
+                        fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                    plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
+                    ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                                          peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
+                                          peer_alive=fw.alive_problem if fw is not None else None)
+                    drv = ldrv
+                    ldrv.connect()
+                    t_run = time.perf_counter()
+                    for k in range(1, n_ticks + 1):
+                        if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
+                            os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
+                            t_fault = time.perf_counter()
+                        if cfg.before_tick is not None:
+                            cfg.before_tick(k, world)
+                        sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
+                        a = ldrv.tick(scen.extra if cfg.extra is None
+                                      else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
+                        record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+                        if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
+                            stopped_early = True
+                            break
+                    ldrv.flush()
+            finally:
+                bar.close()
+                if t_run is not None:
+                    wall_run = time.perf_counter() - t_run
     except LockstepError as exc:   # PeerLost, BusConflict
         error = str(exc)
         if t_fault is not None:
             detect_ms = (time.perf_counter() - t_fault) * 1000.0
     except SimulationError as exc:
         error = f"simulation failed: {exc}"
-    except KeyboardInterrupt:
-        error = "interrupted"
+    except KeyboardInterrupt as exc:   # Ctrl-C, or SIGTERM / SIGHUP under hil.signals.handled()
+        interrupted = signals.signum_of(exc)
+        error = f"interrupted by {signals.signal_name(interrupted)}"
+    except BaseException:
+        log.abort()   # an unexpected error: no temporary log stays behind
+        raise
     finally:
         fw_rc = None
         if fw is not None:
@@ -282,6 +311,11 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         world.record(None)
         if cfg.sim != "ode":
             world.close()
+    if error is not None and interrupted is None and signals.pending() is not None:
+        # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
+        # seen to go before the signal was raised here: the run was interrupted all the same
+        interrupted = signals.pending()
+        error = f"interrupted by {signals.signal_name(interrupted)} ({error})"
     log_path = log.commit() if error is None else log.abort()
     wall = time.perf_counter() - wall0
 
@@ -291,6 +325,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
     summary: dict[str, Any] = {
         "scenario": cfg.scenario, "timing": "realtime" if cfg.realtime else "lockstep", "bus": choice.label, "bus_choice": choice.why, "ok": error is None, "error": error,
+        "interrupted_by": signals.signal_name(interrupted) if interrupted is not None else None,
+        "previous_run_moved_to": f"{outputs.PREVIOUS}/ ({', '.join(set_aside)})" if set_aside else None,
         "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
         "ticks": st.ticks if st else 0, "ticks_asked": n_ticks, "stopped_early": stopped_early, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
         "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
@@ -343,4 +379,4 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)

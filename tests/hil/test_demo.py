@@ -183,3 +183,25 @@ def test_what_is_learned_does_not_depend_on_the_robot(demo: tuple, tmp_path: Pat
     assert [p.name for p in stand] == [p.name for p in ground] and stand
     for a, b in zip(stand, ground):
         assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_walk_that_ends_before_the_cpg_takes_over_is_a_clear_error(demo: tuple, tmp_path: Path) -> None:
+    """The soft start blends the teacher in first; a walk shorter than that never reaches the CPG
+    (was: IndexError in the figure of the CPG's walk). The stored parameters of the demo, copied."""
+    import shutil
+
+    from hil.demo import DemoError
+    out, report, _, _ = demo
+    shutil.copytree(out / "learn" / "nv", tmp_path / "learn" / "nv")
+    shutil.copy(out / "learned.json", tmp_path / "learned.json")
+    o = DemoOptions(teacher=default_teacher(), out=tmp_path, walk_m=WALK_M, walk_s=0.5, bus="udp",
+                    port=56002 + (os.getpid() % 500) * 8, progress=False)
+    with pytest.raises(DemoError) as info:
+        run_demo(o, do_learn=False, do_walk=True)
+    assert info.value.code == 1
+    msg = str(info.value)
+    m = re.fullmatch(r"the walk ended at 0\.50 s \(--walk-s\), before the stored CPG took over at (\d+\.\d\d) s "
+                     r"\(the soft start's blend-in\): nothing was walked on the CPG alone; see (.*)", msg)
+    assert m, msg
+    assert float(m[1]) == pytest.approx(report["walk"]["t_cpg_s"], abs=0.011) and m[2] == str(tmp_path / "walk")
+    assert (tmp_path / "learn" / "nv").is_dir()   # the stored parameters were not set aside

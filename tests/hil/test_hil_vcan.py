@@ -41,7 +41,8 @@ def test_hil_play_over_vcan0_matches_the_udp_run(tmp_path: Path) -> None:
     # in the guest (a throwaway kernel, root) also let the HIL create an interface itself: --bus vcan1
     cmd = (f"python -m hil run --bus vcan0 --scenario play --teacher {WALK} --seconds 1 --out {out} "
            f"--no-pictures --connect-timeout 60 --retry 2 --peer-timeout 5 && if [ -n \"$CPGWALK_IN_GUEST\" ]; then "
-           f"python -m hil run --bus vcan1 --seconds 0.2 --out {made} --no-pictures --connect-timeout 60; fi")
+           f"python -m hil run --bus vcan1 --seconds 0.2 --out {made} --no-pictures --connect-timeout 60 --retry 2 "
+           f"--peer-timeout 5; fi")   # generous: the emulated guest on a loaded machine can stall for a second
     try:
         r = run_on_vcan(cmd, timeout=400, cwd=REPO_ROOT, env=venv_env(), rw_dirs=[tmp_path])
     except GuestTimeout as exc:
