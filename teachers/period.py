@@ -46,8 +46,12 @@ def window_correlation(q: npt.ArrayLike, kmax: int) -> npt.NDArray[np.float64]:
         return np.zeros(max(kmax + 1, 0))
     x = x - x.mean(axis=0)
     size = 1 << int(np.ceil(np.log2(n + w)))
-    # sum_i x[i] x[i + k] over i < w, for every column, by FFT; then summed over the columns
-    cross = np.fft.irfft(np.sum(np.conj(np.fft.rfft(x[:w], n=size, axis=0)) * np.fft.rfft(x, n=size, axis=0), axis=1), n=size)[: kmax + 1]
+    # sum_i x[i] x[i + k] over i < w, for every column, by FFT; summed over the columns one column
+    # at a time (all columns at once held two complex (size, m) arrays: 0.2 GB for 22 joints x 2e5)
+    spec = np.zeros(size // 2 + 1, dtype=np.complex128)
+    for j in range(x.shape[1]):
+        spec += np.conj(np.fft.rfft(x[:w, j], n=size)) * np.fft.rfft(x[:, j], n=size)
+    cross = np.fft.irfft(spec, n=size)[: kmax + 1]
     sq = np.sum(x * x, axis=1)
     csum = np.concatenate(([0.0], np.cumsum(sq)))
     e0 = csum[w]

@@ -379,8 +379,10 @@ def _parse_rows(
             n_buf = 0
     if n_rows < 2:
         raise TeacherPeriodError(path, last_line or header_idx + 1, f"too short: {n_rows} data row(s); a teacher needs at least {MIN_PERIODS:g} periods")
-    arr = np.concatenate(chunks + [buf[:n_buf]]) if chunks else buf[:n_buf]
-    return arr[:, 0].copy(), arr[:, 1:].copy(), [first_line, last_line]
+    chunks.append(buf[:n_buf])
+    arr = np.concatenate(chunks) if len(chunks) > 1 else chunks[0]
+    chunks.clear()   # (the joined copy alone from here: twice the rows at the peak, not three times)
+    return np.ascontiguousarray(arr[:, 0]), np.ascontiguousarray(arr[:, 1:]), [first_line, last_line]
 
 
 def _parse_period_value(value: str, lineno: int, path: str | os.PathLike[str]) -> float:
