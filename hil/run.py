@@ -5,8 +5,9 @@ path ends the firmware process by its PID and closes the bus; the bus log is ren
 only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`). The
 earlier run's outputs in the same folder are first moved into `<out>/previous/` (hil/outputs.py),
 so a folder never mixes two runs. SIGINT, SIGTERM and SIGHUP (under hil.signals.handled(), as the
-command line runs it) end the tick loop like Ctrl-C: the firmware is stopped (its summary kept),
-the log kept as `bus.log.failed`, summary.json written, `RunResult.interrupted` says which signal.
+command line runs it) end the tick loop at the next tick boundary: the firmware is stopped (its
+summary kept), the log kept as `bus.log.failed`, summary.json written, `RunResult.interrupted`
+says which signal.
 """
 from __future__ import annotations
 
@@ -143,8 +144,9 @@ def _server_world(cfg: RunConfig) -> Any:
 
 
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
-    """One run. Signals (under hil.signals.handled()) interrupt only its tick loop; the set-up,
-    the clean-up and the outputs run to their end."""
+    """One run. A signal (under hil.signals.handled()) ends its tick loop at the next tick boundary,
+    so the bus log holds whole ticks and agrees with the counters; the set-up, the clean-up and the
+    outputs run to their end. (Without handled(), SIGINT is Python's KeyboardInterrupt, anywhere.)"""
     with signals.deferred():
         return _run(cfg, on_tick)
 
@@ -218,77 +220,78 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     stopped_early = False
     interrupted: Optional[int] = None
     try:
-        with signals.armed():   # a signal raises Interrupted here (hil/signals.py)
-            nodes = BusNodes(proto, tick_s=cfg.tick_s)
-            cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
-            from tqdm import tqdm
-            bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
-                       disable=not (cfg.progress and sys.stderr.isatty()))
+        nodes = BusNodes(proto, tick_s=cfg.tick_s)
+        cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
+        from tqdm import tqdm
+        bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
+                   disable=not (cfg.progress and sys.stderr.isatty()))
 
-            def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
-                st = a.status
-                trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
-                              [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
-                scen.on_tick(a)
-                if on_tick is not None:
-                    on_tick(a)
-                bar.update(1)
+        def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
+            st = a.status
+            trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
+                          [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
+            scen.on_tick(a)
+            if on_tick is not None:
+                on_tick(a)
+            bar.update(1)
 
-            try:
-                if cfg.realtime:
-                    sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
-                                        peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
-                    drv = sdrv
-                    sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
-                    if not cfg.external_controller:
-                        fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                        sdrv.peer_alive = fw.alive_problem
-                    t_run = time.perf_counter()
-                    sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
+        try:
+            if cfg.realtime:
+                sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
+                                    peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
+                drv = sdrv
+                sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
+                if not cfg.external_controller:
+                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                    sdrv.peer_alive = fw.alive_problem
+                t_run = time.perf_counter()
+                sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
 
-                    def rt_extra(k: int, echo: int, t: float) -> list:
-                        sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
-                        return scen.extra(k, echo, t)
+                def rt_extra(k: int, echo: int, t: float) -> list:
+                    sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
+                    return scen.extra(k, echo, t)
 
-                    def rt_tick(info: dict) -> None:
-                        nonlocal t_fault
-                        st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
-                        a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
-                        sp = nodes.setpoints
-                        record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
-                        if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
-                            os.kill(fw.pid, cfg.kill_signal)
-                            t_fault = time.perf_counter()
+                def rt_tick(info: dict) -> None:
+                    nonlocal t_fault
+                    signals.check()   # a signal ends the run here, between two whole ticks
+                    st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
+                    a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
+                    sp = nodes.setpoints
+                    record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
+                    if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
+                        os.kill(fw.pid, cfg.kill_signal)
+                        t_fault = time.perf_counter()
 
-                    sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
-                else:
-                    if not cfg.external_controller:
-                        fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                    plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
-                    ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
-                                          peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                          peer_alive=fw.alive_problem if fw is not None else None)
-                    drv = ldrv
-                    ldrv.connect()
-                    t_run = time.perf_counter()
-                    for k in range(1, n_ticks + 1):
-                        if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
-                            os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
-                            t_fault = time.perf_counter()
-                        if cfg.before_tick is not None:
-                            cfg.before_tick(k, world)
-                        sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
-                        a = ldrv.tick(scen.extra if cfg.extra is None
-                                      else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
-                        record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
-                        if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
-                            stopped_early = True
-                            break
-                    ldrv.flush()
-            finally:
-                bar.close()
-                if t_run is not None:
-                    wall_run = time.perf_counter() - t_run
+                sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
+            else:
+                if not cfg.external_controller:
+                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+                plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
+                ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                                      peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
+                                      peer_alive=fw.alive_problem if fw is not None else None)
+                drv = ldrv
+                ldrv.connect()
+                t_run = time.perf_counter()
+                for k in range(1, n_ticks + 1):
+                    signals.check()   # a signal ends the run here, between two whole ticks
+                    if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
+                        os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
+                        t_fault = time.perf_counter()
+                    if cfg.before_tick is not None:
+                        cfg.before_tick(k, world)
+                    sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
+                    a = ldrv.tick(scen.extra if cfg.extra is None
+                                  else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
+                    record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+                    if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
+                        stopped_early = True
+                        break
+                ldrv.flush()
+        finally:
+            bar.close()
+            if t_run is not None:
+                wall_run = time.perf_counter() - t_run
     except LockstepError as exc:   # PeerLost, BusConflict
         error = str(exc)
         if t_fault is not None:

@@ -5,12 +5,13 @@ Python turns SIGINT into KeyboardInterrupt wherever the main thread happens to b
 temporary file stays, the firmware's summary and summary.json are lost. Under `handled()` (the
 command line, hil/__main__.py) one handler takes all three signals:
 
-- inside `armed()` (the waits and the tick loop: where the program spends its time) the first
-  signal raises `Interrupted(signum)`, a KeyboardInterrupt, so every `except KeyboardInterrupt`
-  and `finally` on the way runs;
-- inside `deferred()` (stopping the firmware, writing the outputs) it is only remembered, and
-  raised at the next `armed()` or `check()`: the clean-up and the outputs are never cut short;
-- a second signal while the first is handled is only remembered too.
+- inside `deferred()` (a whole HIL run: hil/run.py) it is only remembered; the run's tick loop
+  calls `check()` at every tick boundary, which raises `Interrupted(signum)` (a
+  KeyboardInterrupt), so the run ends between two whole ticks (the bus log agrees with the
+  counters) and its clean-up and outputs are never cut short;
+- inside `armed()` (the demo between its runs: plots, open-loop comparisons) the first signal
+  raises at once, and a signal remembered meanwhile is raised on entering it;
+- a second signal while the first is handled is only remembered.
 
 The command then exits 128 + the signal number: 130 (SIGINT), 143 (SIGTERM), 129 (SIGHUP), the
 codes a shell reports for a process the signal killed. Without `handled()` (library use, tests
