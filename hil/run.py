@@ -2,7 +2,12 @@
 
 `run_hil(RunConfig(...))` returns a `RunResult`; `python -m hil run` is its command line. Every exit
 path ends the firmware process by its PID and closes the bus; the bus log is renamed into place
-only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`).
+only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`). The
+earlier run's outputs in the same folder are first moved into `<out>/previous/` (hil/outputs.py),
+so a folder never mixes two runs. SIGINT, SIGTERM and SIGHUP (under hil.signals.handled(), as the
+command line runs it) end the tick loop at the next tick boundary: the firmware is stopped (its
+summary kept), the log kept as `bus.log.failed`, summary.json written, `RunResult.interrupted`
+says which signal.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
 from hil.report import pictures, summary_lines
@@ -31,6 +37,10 @@ DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmwa
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
 # teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
 DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
+# what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
+# learned parameters from run to run, as a controller's flash would)
+RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
+               "strip.png", "path.png", "status.png", "run.gif")
 
 
 @dataclasses.dataclass
@@ -93,14 +103,16 @@ class RunResult:
     log_path: Optional[Path]
     firmware_pid: Optional[int] = None
     trace: list = dataclasses.field(default_factory=list)   # per tick: t, mode, omega, K, error, targets, teacher
+    interrupted: Optional[int] = None   # the signal that ended the run (hil/signals.py), if one did
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
     from teachers.playback import LoopedTeacher
     path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
     if path is not None:
-        from teachers.teacher_file import read_teacher
+        from teachers.teacher_file import check_ticks, read_teacher
         tch = read_teacher(path)
+        check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
         src = str(path)
     else:
         from teachers.make_synthetic import make_teacher
@@ -111,8 +123,12 @@ def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
 
 def _atomic_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 SIMS = ("ode", "simspark")
@@ -174,6 +190,14 @@ def _blend_s(cfg: RunConfig, teacher: Optional[TeacherSource]) -> float:
 
 
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
+    """One run. A signal (under hil.signals.handled()) ends its tick loop at the next tick boundary,
+    so the bus log holds whole ticks and agrees with the counters; the set-up, the clean-up and the
+    outputs run to their end. (Without handled(), SIGINT is Python's KeyboardInterrupt, anywhere.)"""
+    with signals.deferred():
+        return _run(cfg, on_tick)
+
+
+def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
     from sim.record import Recorder
     from sim.rollout import outcome
     from sim.world import SimulationError, World
@@ -191,6 +215,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
+    set_aside = outputs.set_aside(out, RUN_OUTPUTS)   # the earlier run's outputs -> out/previous/
     nv_dir = cfg.nv_dir or (out / "nv")
     nv_dir.mkdir(parents=True, exist_ok=True)
     blend = _blend_s(cfg, teacher)
@@ -262,6 +287,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     drv: Any = None
     t_run: Optional[float] = None
     stopped_early = False
+    interrupted: Optional[int] = None
     try:
         nodes = BusNodes(proto, tick_s=cfg.tick_s)
         cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
@@ -296,6 +322,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
                 def rt_tick(info: dict) -> None:
                     nonlocal t_fault
+                    signals.check()   # a signal ends the run here, between two whole ticks
                     st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
                     a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
                     sp = nodes.setpoints
@@ -316,6 +343,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
                 ldrv.connect()
                 t_run = time.perf_counter()
                 for k in range(1, n_ticks + 1):
+                    signals.check()   # a signal ends the run here, between two whole ticks
                     if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
                         os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
                         t_fault = time.perf_counter()
@@ -339,8 +367,12 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             detect_ms = (time.perf_counter() - t_fault) * 1000.0
     except SimulationError as exc:
         error = f"simulation failed: {exc}"
-    except KeyboardInterrupt:
-        error = "interrupted"
+    except KeyboardInterrupt as exc:   # Ctrl-C, or SIGTERM / SIGHUP under hil.signals.handled()
+        interrupted = signals.signum_of(exc)
+        error = f"interrupted by {signals.signal_name(interrupted)}"
+    except BaseException:
+        log.abort()   # an unexpected error: no temporary log stays behind
+        raise
     finally:
         fw_rc = None
         if fw is not None:
@@ -353,6 +385,11 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             world.close()
         if launched is not None:
             launched.close()
+    if error is not None and interrupted is None and signals.pending() is not None:
+        # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
+        # seen to go before the signal was raised here: the run was interrupted all the same
+        interrupted = signals.pending()
+        error = f"interrupted by {signals.signal_name(interrupted)} ({error})"
     log_path = log.commit() if error is None else log.abort()
     wall = time.perf_counter() - wall0
 
@@ -362,6 +399,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
     summary: dict[str, Any] = {
         "scenario": cfg.scenario, "timing": "realtime" if cfg.realtime else "lockstep", "bus": choice.label, "bus_choice": choice.why, "ok": error is None, "error": error,
+        "interrupted_by": signals.signal_name(interrupted) if interrupted is not None else None,
+        "previous_run_moved_to": f"{outputs.PREVIOUS}/ ({', '.join(set_aside)})" if set_aside else None,
         "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
         "ticks": st.ticks if st else 0, "ticks_asked": n_ticks, "stopped_early": stopped_early, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
         "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
@@ -415,4 +454,4 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)

@@ -1,5 +1,5 @@
 """World options. The defaults are the RoboCup 3D server's (rcssserver3d 0.7.3 / SimSpark 0.3.2),
-as written down in ../shared/reference/nao/physics.json; every departure is an explicit option."""
+as written down in sim/reference/physics.json; every departure is an explicit option."""
 from __future__ import annotations
 
 import math
@@ -53,6 +53,9 @@ class WorldOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise bad(name, "must be a finite number >= 0")
+        if not self.servo_kp * self.dt < 2.0:
+            # q += kp dt (target - q) per step: overshoots for kp dt > 1, diverges for kp dt >= 2
+            raise bad("servo_kp", f"kp dt must be < 2 (the P servo diverges), i.e. < {2.0 / self.dt:g} 1/s at dt {self.dt:g} s")
         if self.solver not in SOLVERS:
             raise bad("solver", f"must be one of {', '.join(SOLVERS)}")
         if not 1 <= self.max_contacts <= 4:
