@@ -9,6 +9,7 @@
 #define EMA_SHIFT 8u          /* teacher statistics: EMA over 256 ticks */
 #define BLEND_TICKS_SHIFT 6u  /* teacher -> readout output blend over 64 ticks */
 #define PROBE_SKIP 3u         /* probe crossings ignored while it settles on its limit cycle */
+#define PROBE_CYCLES 2u       /* probe periods measured (an unforced oscillator repeats to ~1e-6) */
 #define F_LIMIT_Q27 ((int32_t)4 << FIX_FRAC)
 #define SETTLE_ABSORB 4       /* final settle: LMS time constants at full rate ... */
 #define LMS_FINE_SHIFT 2u     /* ... then the rate / 4 ... */
@@ -44,11 +45,18 @@ int cpg_default_config(cpg_config_t *cfg, cpg_layout_t layout, unsigned n_joints
     cfg->beta_q27 = Q27(5, 2);
     cfg->w_q27 = Q27(5, 2);
     cfg->u0_q27 = Q27(5, 1);
-    cfg->k0_q27 = Q27(3, 10);
+    cfg->k0_q27 = Q27(9, 10); /* the paper's K0 */
     cfg->k_min_q27 = Q27(3, 160);
     cfg->stationary_q27 = Q27(2, 1000);
     cfg->mu_q27 = Q27(1, 5);
     cfg->lock_err_q27 = Q27(5, 100);
+    if (layout == CPG_LAYOUT_PER_JOINT) {
+        /* no halving before the snap: the snap and trim remove the rule's bias at any K, and
+         * every halving waits lock_cycles more cycles (10 s at 2 rad/s) */
+        cfg->k_min_q27 = cfg->k0_q27;
+        cfg->lock_cycles = 3u;
+        cfg->measure_cycles = 4u;
+    }
     for (j = 0u; j < (unsigned)CPG_MAX_JOINTS; j++) {
         cfg->lim_lo_q27[j] = -HALF_PI_Q27;
         cfg->lim_hi_q27[j] = HALF_PI_Q27;
@@ -123,6 +131,14 @@ static void reset_learning(cpg_t *c)
         c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT;
         c->f_prev_q27[j] = 0;
         c->f_cur_q27[j] = 0;
+        c->pj_per_sum[j] = 0;
+        c->pj_h_sum[j] = 0;
+        c->pj_per_e_q16[j] = 0;
+        c->pj_n[j] = 0u;
+        c->pj_tn[j] = 0u;
+        c->pj_tsum[j] = 0u;
+        c->pj_tarm[j] = 0u;
+        c->pj_round[j] = 0u;
         cpg_pattern_init(&c->pattern[j], 0);
         c->mean_q27[j] = 0;
         c->mad_q27[j] = 0;
@@ -268,9 +284,7 @@ static void start_probe(cpg_t *c)
 {
     c->probe = c->osc[0];
     cpg_osc_cross_init(&c->probe_cross, cpg_osc_output(&c->probe));
-    c->meas_gen = 0;
     c->meas_probe = 0;
-    c->meas_gen_n = 0u;
     c->meas_probe_n = 0u;
 }
 
@@ -353,8 +367,17 @@ static void two_layer_cycle(cpg_t *c)
                        && (d < 0 ? -d : d) * FIX_ONE <= (int64_t)c->cfg.stationary_q27 * c->h_avg_q27;
             }
             const int err_low = (int64_t)c->err_q27 < (int64_t)6 * c->cfg.lock_err_q27;
-            c->ok_cycles = (uint16_t)(stat && (c->err_q27 < c->cfg.lock_err_q27 || (c->err_flat && err_low))
-                                          ? c->ok_cycles + 1u : 0u);
+            if (stat && (c->err_q27 < c->cfg.lock_err_q27 || (c->err_flat && err_low))) {
+                /* the lock window's periods: entrained and adapting, their mean is the
+                 * teacher's period (the snap's target) */
+                c->ok_cycles++;
+                c->meas_gen += x->period_q16;
+                c->meas_gen_n++;
+            } else {
+                c->ok_cycles = 0u;
+                c->meas_gen = 0;
+                c->meas_gen_n = 0u;
+            }
             c->win_cycles++;
             c->win_stat = (uint16_t)(c->win_stat + (stat ? 1u : 0u));
             if (c->win_cycles >= 2u * c->cfg.lock_cycles) {
@@ -379,16 +402,13 @@ static void two_layer_cycle(cpg_t *c)
         }
         break;
     case CPG_STAGE_SNAP:
-        if (x->period_q16 > 0 && c->meas_gen_n < c->cfg.measure_cycles) {
-            c->meas_gen += x->period_q16;
-            c->meas_gen_n++;
-        }
-        if (c->meas_gen_n >= c->cfg.measure_cycles && c->meas_probe_n >= c->cfg.measure_cycles) {
-            /* natural period N_p at h, entrained N_g: N h is nearly constant in h, so
-             * h <- h N_p / N_g puts the natural period on the entrained one (second round
-             * removes the remaining curvature) */
+        if (c->meas_probe_n >= PROBE_CYCLES) {
+            /* natural period N_p at h, entrained N_g (the lock window's): N h is nearly
+             * constant in h, so h <- h N_p / N_g puts the natural period on the entrained one
+             * (second round removes the remaining curvature) */
             /* bounded to +-1/16: the adaptation left tau1 within a few per cent */
-            const int32_t ratio = fix_clamp(fix_ratio_u64(&c->fx, (uint64_t)c->meas_probe, (uint64_t)c->meas_gen),
+            const int32_t ratio = fix_clamp(fix_ratio_u64(&c->fx, (uint64_t)c->meas_probe * c->meas_gen_n,
+                                                          (uint64_t)c->meas_gen * c->meas_probe_n),
                                             FIX_ONE - (FIX_ONE >> 4), FIX_ONE + (FIX_ONE >> 4));
             c->osc[0].h_q27 = fix_mul(&c->fx, c->osc[0].h_q27, ratio);
             c->snap_round++;
@@ -437,26 +457,106 @@ static void two_layer_cycle(cpg_t *c)
 
 /* ---------------------------------------------------------------- per-joint cycle logic */
 
+/* The per-joint schedule (cpg.h; the measurements behind it: firmware/core/README.md) */
+#define PJ_FAR 3u         /* teacher crossings in one cycle meaning "far below the teacher" */
+#define PJ_BOOST_SHIFT 2u /* while far, K doubles up to k0 * 2^2 (and at most 4) */
+#define PJ_FREE_SKIP 2u   /* free cycles ignored after F = 0: the limit cycle settles to ~1e-6 */
+#define PJ_FREE_CYCLES 2u /* free periods measured per trim round (a free oscillator repeats) */
+#define PJ_TRIM_ROUNDS 2u /* the second round removes the curvature of N(h) h = const */
+
+static void pj_measure_reset(cpg_t *c, unsigned j)
+{
+    c->pj_per_sum[j] = 0;
+    c->pj_h_sum[j] = 0;
+    c->pj_n[j] = 0u;
+    c->pj_tsum[j] = 0u;
+    c->still[j] = 0u;
+}
+
+/* K doubled, up to k0 * 2^PJ_BOOST_SHIFT (at most 4): far from the teacher the adaptation's pull
+ * is second order in K, and a weakly forced oscillator stays in a p:q resonance for good */
+static void pj_boost(cpg_t *c, unsigned j)
+{
+    const int64_t cap64 = (int64_t)c->cfg.k0_q27 << PJ_BOOST_SHIFT;
+    const int32_t cap = cap64 > 4 * (int64_t)FIX_ONE ? 4 * FIX_ONE : (int32_t)cap64;
+    c->k_q27[j] = c->k_q27[j] > cap / 2 ? cap : c->k_q27[j] * 2;
+}
+
 static void per_joint_cycle(cpg_t *c, unsigned j)
 {
+    fix_ctx_t *fx = &c->fx;
     const cpg_osc_cross_t *x = &c->cross[j];
+    const unsigned m = c->pj_tn[j]; /* the teacher's upward crossings during this cycle */
+    c->pj_tn[j] = 0u;
     switch ((cpg_stage_t)c->jstage[j]) {
     case CPG_STAGE_ADAPT:
+        if (m >= PJ_FAR) {
+            pj_boost(c, j);
+            c->still[j] = 0u;
+            break;
+        }
+        /* the paper's K schedule with a trigger that fires: halve K each time the cycle mean of
+         * tau1 has been stationary for lock_cycles cycles, down to k_min; then snap */
         c->still[j] = (uint16_t)(stationary(c, j) ? c->still[j] + 1u : 0u);
         if (c->still[j] >= c->cfg.lock_cycles) {
             c->still[j] = 0u;
-            c->k_q27[j] >>= 1;
-            if (c->k_q27[j] < c->cfg.k_min_q27) {
-                c->osc[j].h_q27 = x->h_mean_q27; /* freeze tau1 at its cycle mean */
-                c->jstage[j] = (uint8_t)CPG_STAGE_ANNEAL;
+            if ((c->k_q27[j] >> 1) >= c->cfg.k_min_q27) {
+                c->k_q27[j] >>= 1;
+            } else {
+                c->jstage[j] = (uint8_t)CPG_STAGE_SNAP;
+                pj_measure_reset(c, j);
             }
         }
         break;
-    case CPG_STAGE_ANNEAL:
-        c->still[j]++;
-        if (c->still[j] >= c->cfg.lock_cycles) {
+    case CPG_STAGE_SNAP:
+        /* still entrained and adapting: over measure_cycles cycles the mean period is the
+         * teacher's and the mean h is where the rule holds it (its bias included) */
+        if (!stationary(c, j)) {
+            c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT; /* lost the lock: adapt again */
+            pj_measure_reset(c, j);
+            break;
+        }
+        c->pj_per_sum[j] += x->period_q16;
+        c->pj_h_sum[j] += x->h_mean_q27;
+        c->pj_tsum[j] = (uint16_t)(c->pj_tsum[j] + m);
+        c->pj_n[j]++;
+        if (c->pj_n[j] >= c->cfg.measure_cycles) {
+            if (c->pj_tsum[j] + 1u < c->pj_n[j] || c->pj_tsum[j] > c->pj_n[j] + 1u) {
+                /* not one teacher period per cycle: a p:q resonance, not the teacher's frequency */
+                pj_boost(c, j);
+                c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT;
+                pj_measure_reset(c, j);
+                break;
+            }
+            c->pj_per_e_q16[j] = fix_div_s64_u32(fx, c->pj_per_sum[j], c->pj_n[j]);
+            c->osc[j].h_q27 = fix_div_s64_u32(fx, c->pj_h_sum[j], c->pj_n[j]); /* tau1 frozen */
             c->k_q27[j] = 0; /* F = 0 */
-            c->jstage[j] = (uint8_t)CPG_STAGE_DONE;
+            c->jstage[j] = (uint8_t)CPG_STAGE_TRIM;
+            c->pj_round[j] = 0u;
+            pj_measure_reset(c, j);
+        }
+        break;
+    case CPG_STAGE_TRIM:
+        /* F = 0: the natural period at h against the teacher's; N h is nearly constant in h, so
+         * h <- h N_natural / N_teacher removes the rule's bias and the Euler step's shift. After
+         * a correction the next period is already the new one (the cycle's shape hardly moves) */
+        if (c->pj_round[j] == 0u && c->still[j] < PJ_FREE_SKIP) {
+            c->still[j]++;
+            break;
+        }
+        c->pj_per_sum[j] += x->period_q16;
+        c->pj_n[j]++;
+        if (c->pj_n[j] >= PJ_FREE_CYCLES) {
+            /* bounded to +-1/16: the adaptation left tau1 within a few per cent */
+            const int32_t ratio = fix_clamp(fix_ratio_u64(fx, (uint64_t)c->pj_per_sum[j],
+                                                          (uint64_t)c->pj_per_e_q16[j] * c->pj_n[j]),
+                                            FIX_ONE - (FIX_ONE >> 4), FIX_ONE + (FIX_ONE >> 4));
+            c->osc[j].h_q27 = fix_mul(fx, c->osc[j].h_q27, ratio);
+            c->pj_round[j]++;
+            pj_measure_reset(c, j);
+            if (c->pj_round[j] >= PJ_TRIM_ROUNDS) {
+                c->jstage[j] = (uint8_t)CPG_STAGE_DONE;
+            }
         }
         break;
     default:
@@ -467,15 +567,14 @@ static void per_joint_cycle(cpg_t *c, unsigned j)
 
 static void per_joint_mode_update(cpg_t *c)
 {
-    unsigned j, frozen = 0u, done = 0u;
+    unsigned j, adapting_n = 0u, done = 0u;
     for (j = 0u; j < c->cfg.n_joints; j++) {
-        frozen += c->jstage[j] != (uint8_t)CPG_STAGE_ADAPT;
+        adapting_n += c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT;
         done += c->jstage[j] == (uint8_t)CPG_STAGE_DONE;
     }
     c->stage = c->jstage[0];
-    if (c->mode == (uint8_t)CPG_MODE_LEARNING && frozen == c->cfg.n_joints) {
-        c->mode = (uint8_t)CPG_MODE_LOCKED;
-    }
+    /* LOCKED once no oscillator adapts freely; back to LEARNING when a snap found no lock */
+    c->mode = (uint8_t)(adapting_n > 0u ? CPG_MODE_LEARNING : CPG_MODE_LOCKED);
     if (done == c->cfg.n_joints && c->teacher_needed) {
         c->teacher_needed = 0u;
         c->have_params = 1u;
@@ -692,7 +791,7 @@ static void tick_two_layer(cpg_t *c, const int32_t *teach, int32_t *out)
             const int32_t hp = c->probe.h_q27;
             const int32_t yp = cpg_osc_step(&c->probe, fx, &c->coef, 0, 0);
             if (cpg_osc_cross_update(&c->probe_cross, fx, yp, hp) && c->probe_cross.crossings > PROBE_SKIP
-                && c->meas_probe_n < c->cfg.measure_cycles) {
+                && c->meas_probe_n < PROBE_CYCLES) {
                 c->meas_probe += c->probe_cross.period_q16;
                 c->meas_probe_n++;
             }
@@ -710,6 +809,26 @@ static void tick_two_layer(cpg_t *c, const int32_t *teach, int32_t *out)
     }
 }
 
+/* per-joint: tau1 adapts in ADAPT and, still entrained, while the snap measures */
+static int adapting(const cpg_t *c, unsigned j)
+{
+    return c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT || c->jstage[j] == (uint8_t)CPG_STAGE_SNAP;
+}
+
+/* per-joint: count the teacher's upward crossings of its mean (armed half a MAD below it) */
+static void pj_teacher_cross(cpg_t *c, unsigned j, int32_t q)
+{
+    const int32_t d = fix_sub(&c->fx, q, c->mean_q27[j]);
+    if (d < -(c->mad_q27[j] >> 1)) {
+        c->pj_tarm[j] = 1u;
+    } else if (c->pj_tarm[j] && d >= 0) {
+        c->pj_tarm[j] = 0u;
+        if (c->pj_tn[j] != UINT16_MAX) {
+            c->pj_tn[j]++;
+        }
+    }
+}
+
 static void tick_per_joint(cpg_t *c, const int32_t *teach, int32_t *out)
 {
     fix_ctx_t *fx = &c->fx;
@@ -724,20 +843,26 @@ static void tick_per_joint(cpg_t *c, const int32_t *teach, int32_t *out)
         out[j] = fix_clamp(cpg_osc_output(&c->osc[j]), c->cfg.lim_lo_q27[j], c->cfg.lim_hi_q27[j]);
         c->f_prev_q27[j] = c->f_cur_q27[j];
         c->f_cur_q27[j] = have ? fix_clamp(teach[j], -F_LIMIT_Q27, F_LIMIT_Q27) : 0;
-        if (have && !c->have_sample) {
-            c->f_prev_q27[j] = c->f_cur_q27[j];
+        if (have) {
+            teacher_stats(c, j, c->f_cur_q27[j]);
+            pj_teacher_cross(c, j, c->f_cur_q27[j]);
+            if (!c->have_sample) {
+                c->f_prev_q27[j] = c->f_cur_q27[j];
+            }
         }
     }
     if (have) {
         c->have_sample = 1u;
+        if (c->n_samples != UINT32_MAX) {
+            c->n_samples++;
+        }
     }
     for (j = 0u; j < n; j++) {
         for (s = 1u; s <= S; s++) {
             const int32_t k = c->mode == (uint8_t)CPG_MODE_FREE ? 0 : c->k_q27[j];
             const int32_t kf = k != 0 ? fix_mul(fx, k, forcing_at(c, j, s)) : 0;
             const int32_t h = c->osc[j].h_q27;
-            const int32_t y = cpg_osc_step(&c->osc[j], fx, &c->coef, kf,
-                                           c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT && learning);
+            const int32_t y = cpg_osc_step(&c->osc[j], fx, &c->coef, kf, learning && adapting(c, j));
             if (cpg_osc_cross_update(&c->cross[j], fx, y, h)) {
                 if (j == 0u) {
                     c->cycles++;

@@ -22,11 +22,12 @@
  *                    averaged over 4 cycles, moves < stationary a cycle - and
  *                    the readout error is < lock_err, or has stopped falling (< 1/8 better over
  *                    the last 2 lock_cycles cycles) while < 6 lock_err: a noisy teacher has an
- *                    error floor) tau1 frozen at that average; the entrained period and the natural
- *                    period at the frozen tau1 (a shadow copy of the generator running unforced)
- *                    are measured over measure_cycles cycles, twice, and tau1 is set so the
- *                    natural period equals the entrained one (removes the adaptation rule's bias
- *                    and the Euler step's frequency shift).
+ *                    error floor) tau1 frozen at that average. The entrained period is the mean
+ *                    over those lock_cycles cycles (still adapting, so the teacher's period; a
+ *                    measurement after the freeze would see the phase relax, ~1e-3); the natural
+ *                    period at the frozen tau1 (a shadow copy of the generator running unforced,
+ *                    3 cycles to settle, 2 measured) is put on it, twice (removes the adaptation
+ *                    rule's bias and the Euler step's frequency shift; ~5e-5 left).
  *    LOCKED/ANNEAL   K halved every cycle, anneal_halvings times; readouts keep learning so they
  *                    absorb the small phase shift the release causes.
  *    LOCKED/RELEASED F = 0, readouts still tracking for lock_cycles cycles.
@@ -35,9 +36,8 @@
  *                    of H cycles each; (d2 - d1) / H is the drift per cycle, 2 pi df / f, and h
  *                    is corrected by it. Twice: H = measure_cycles / 2 (coarse, so the phase
  *                    does not run far), then H >= measure_cycles / 2 and >= 256 ticks (fine).
- *                    The snap leaves ~1e-3 (the entrained period relaxes slowly after tau1 is
- *                    frozen); the trim gets below 1e-5, which a 60 s free run at 4.5 Hz needs
- *                    (270 cycles).
+ *                    The snap leaves ~5e-5; the trim gets to ~1e-6, which a 60 s free run at
+ *                    4.5 Hz needs (270 cycles).
  *                    Then RELEASED again, the final settle: 4 / mu_n ticks (mu_n = mu / (1 + nh),
  *                    the LMS time constant) in which the readouts absorb the phase offset the
  *                    trim left, then 32 / mu_n ticks at mu_n / 4 (4x less weight noise from a
@@ -47,10 +47,24 @@
  *
  *  CPG_LAYOUT_PER_JOINT (the paper's layout, figure 2). One adaptive oscillator per joint, forced
  *  by that joint's teacher as is (F = Q(t)); the output is the oscillator's y = [ue]+ - [uf]+.
- *  K schedule per joint: halve K each time the cycle mean of tau1 is stationary; when K < k_min
- *  freeze tau1 at its cycle mean (LOCKED), then after lock_cycles cycles set F = 0 (FREE when all
- *  joints are there and auto_free).
- *
+ *  Each joint on its own (cpg_get_joint_status):
+ *    ADAPT   tau1 adapts with K = k0. While the teacher crosses its mean 3 or more times in one
+ *            oscillator cycle (the oscillator is far below it), K doubles, up to 4 k0 (at most
+ *            4): far from the teacher the rule's pull is second order in K and a weak coupling
+ *            stays caught in a p:q resonance. When the cycle mean of tau1 has been stationary
+ *            for lock_cycles cycles, K is halved if it stays >= k_min (the paper's schedule),
+ *            else SNAP.
+ *    SNAP    still adapting and entrained: over measure_cycles cycles the mean period is the
+ *            teacher's and the mean tau1 is where the rule holds it. If tau1 is not stationary
+ *            in one of them, ADAPT again; if the teacher did not cross once per cycle (+-1 over
+ *            the window: a p:q resonance, not the teacher's frequency), K doubles and ADAPT.
+ *            Else tau1 is frozen at that mean and F = 0.
+ *    TRIM    free running: after 2 cycles the natural period is measured over 2 cycles and
+ *            h <- h N_natural / N_teacher, twice (removes the rule's bias and the Euler step's
+ *            shift; ~1e-5 left).
+ *    DONE    (FREE when all joints are there and auto_free).
+ *  Mode: LEARNING while any joint is in ADAPT, else LOCKED, FREE when done.
+
  * Teacher samples and sub-steps. cpg_tick() gets the teacher sample of the tick's instant t_k and
  * returns the outputs for the same instant t_k, then integrates the oscillators over
  * [t_k, t_k + tick] in `substeps` Euler steps. Inside the tick the forcing is the linear
@@ -111,10 +125,11 @@ typedef enum {
 typedef enum {
     CPG_STAGE_NONE = 0,
     CPG_STAGE_ADAPT = 1,    /* frequency adaptation (two-layer: K halved only for a noisy teacher) */
-    CPG_STAGE_SNAP = 2,     /* measuring periods to set tau1 (two-layer) */
-    CPG_STAGE_ANNEAL = 3,   /* halving K */
+    CPG_STAGE_SNAP = 2,     /* measuring periods to set tau1 */
+    CPG_STAGE_ANNEAL = 3,   /* halving K (two-layer) */
     CPG_STAGE_RELEASED = 4, /* F = 0, readouts (two-layer) still tracking the teacher */
-    CPG_STAGE_TRIM = 5,     /* F = 0, readouts frozen, frequency trimmed on their phase error */
+    CPG_STAGE_TRIM = 5,     /* F = 0, frequency trimmed: two-layer on the frozen readouts' phase
+                               error, per-joint on the natural period */
     CPG_STAGE_DONE = 6      /* teacher no longer needed */
 } cpg_stage_t;
 
@@ -132,15 +147,17 @@ typedef struct {
                                   (tau1 = 0.70431 T / 2 pi); adaptation then refines it */
     uint8_t reserved_cfg[3];
     uint16_t lock_cycles;      /* cycles a lock/stationarity condition must hold, 1..1000 */
-    uint16_t measure_cycles;   /* two-layer snap: cycles per period measurement, 2..1000 */
+    uint16_t measure_cycles;   /* per-joint: snap cycles; two-layer: the trim's half windows are
+                                  measure_cycles / 2 cycles; 2..1000 */
     uint16_t substeps;         /* oscillator steps per tick, 1..1000 */
     uint32_t tick_us;          /* tick length, 1000..100000 us, divisible by substeps */
     int32_t tau1_q27;          /* initial tau1 in s, 0.005..4 */
     int32_t beta_q27, w_q27;   /* neuron gains, (0, 8] */
     int32_t u0_q27;            /* tonic input, (0, 8] */
     int32_t k0_q27;            /* initial coupling K, (0, 4] */
-    int32_t k_min_q27;         /* per-joint: freeze tau1 when K falls below; two-layer: lowest K
-                                  of the noise schedule in ADAPT; (0, k0] */
+    int32_t k_min_q27;         /* per-joint: K is halved on stationary tau1 while it stays >= k_min,
+                                  then snap; two-layer: lowest K of the noise schedule in ADAPT;
+                                  (0, k0] */
     int32_t stationary_q27;    /* relative change of the cycle-mean tau1 that counts as
                                   stationary, (0, 0.5] */
     int32_t mu_q27;            /* two-layer readout LMS rate, (0, 1] */
@@ -214,6 +231,15 @@ typedef struct {
     uint8_t jstage[CPG_MAX_JOINTS];     /* per-joint stage */
     int32_t f_prev_q27[CPG_MAX_JOINTS]; /* forcing at the previous / current sample */
     int32_t f_cur_q27[CPG_MAX_JOINTS];
+    /* per-joint snap and trim */
+    int64_t pj_per_sum[CPG_MAX_JOINTS];   /* periods summed in this measurement, Q15.16 steps */
+    int64_t pj_h_sum[CPG_MAX_JOINTS];     /* cycle means of h summed in the snap, Q27 */
+    int32_t pj_per_e_q16[CPG_MAX_JOINTS]; /* entrained (the teacher's) period, Q15.16 steps */
+    uint16_t pj_n[CPG_MAX_JOINTS];        /* periods summed */
+    uint16_t pj_tn[CPG_MAX_JOINTS];       /* teacher's upward crossings in the running cycle */
+    uint16_t pj_tsum[CPG_MAX_JOINTS];     /* ... summed over the snap */
+    uint8_t pj_tarm[CPG_MAX_JOINTS];      /* teacher below its mean by half its MAD */
+    uint8_t pj_round[CPG_MAX_JOINTS];     /* trim rounds done */
     /* two-layer */
     cpg_osc_t probe;
     cpg_osc_cross_t probe_cross;
@@ -249,7 +275,8 @@ typedef struct {
 } cpg_t;
 
 /* Defaults for a layout and joint count (limits +-pi/2, tau1 0.3, beta = w = 2.5, u0 = 5,
- * 20 ms tick, 20 sub-steps of 1 ms, ...). Returns CPG_OK or an error code. */
+ * 20 ms tick, 20 sub-steps of 1 ms, ...; per-joint: the paper's K0 = 0.9 = k_min, 3 lock and 4
+ * measure cycles). Returns CPG_OK or an error code. */
 int cpg_default_config(cpg_config_t *cfg, cpg_layout_t layout, unsigned n_joints);
 /* Validates cfg (error code, nothing touched on error) and initialises c in CPG_MODE_IDLE. */
 int cpg_init(cpg_t *c, const cpg_config_t *cfg);

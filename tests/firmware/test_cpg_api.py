@@ -42,7 +42,7 @@ BAD = [  # (field, value, error name)
     ("u0_q27", 0, "CPG_E_PARAM"),
     ("k0_q27", 0, "CPG_E_PARAM"),
     ("k0_q27", q(4.5), "CPG_E_PARAM"),
-    ("k_min_q27", q(0.5), "CPG_E_PARAM"),       # above k0
+    ("k_min_q27", q(1.0), "CPG_E_PARAM"),       # above k0 (0.9)
     ("stationary_q27", 0, "CPG_E_PARAM"),
     ("mu_q27", q(1.5), "CPG_E_PARAM"),
     ("lock_err_q27", 0, "CPG_E_PARAM"),
@@ -213,7 +213,8 @@ def test_missing_teacher_samples_are_counted_and_tolerated(core):
 def test_status_through_the_stages(core):
     ffi, lib = core
     c = ffi.new("cpg_t *")
-    assert lib.cpg_init(c, fresh(core)) == 0 and lib.cpg_learn(c) == 0
+    cfg = fresh(core)
+    assert lib.cpg_init(c, cfg) == 0 and lib.cpg_learn(c) == 0
     dt = 0.02
     st = ffi.new("cpg_status_t *")
     seen = []
@@ -228,7 +229,7 @@ def test_status_through_the_stages(core):
     compressed = [s for i, s in enumerate(stages) if i == 0 or s != stages[i - 1]]
     assert compressed == order
     k_anneal = [s[2] for s in seen if s[1] == 3]
-    assert k_anneal == sorted(k_anneal, reverse=True) and min(k_anneal) <= q(0.3) >> 5
+    assert k_anneal == sorted(k_anneal, reverse=True) and min(k_anneal) <= cfg.k0_q27 >> 5
     assert all(s[2] == 0 for s in seen if s[1] >= 4)
     assert seen[-1][0] == 3
     assert abs(seen[-1][4] / 65536 / (2 * np.pi * 1.6) - 1) < 1e-3

@@ -25,9 +25,11 @@ namespace {
 constexpr double kQ27 = 134217728.0;
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kHMin = 1024.0 / kQ27, kHMax = 0.5;
-constexpr unsigned kEmaShift = 8, kBlendShift = 6, kProbeSkip = 3, kTrimMinTicks = 256;
+constexpr unsigned kEmaShift = 8, kBlendShift = 6, kProbeSkip = 3, kProbeCycles = 2, kTrimMinTicks = 256;
 constexpr double kFLimit = 4.0;
 constexpr double kSeedConst = 8.92112; // 2 pi / 0.70431
+// per-joint schedule (cpg.c PJ_*)
+constexpr unsigned kPjFar = 3, kPjBoostShift = 2, kPjFreeSkip = 2, kPjFreeCycles = 2, kPjTrimRounds = 2;
 
 double q27(int32_t v) { return static_cast<double>(v) / kQ27; }
 double pos(double x) { return x > 0.0 ? x : 0.0; }
@@ -97,6 +99,9 @@ struct cpgref {
     std::vector<Cross> cross;
     std::vector<double> k, h_mean_prev, f_prev, f_cur, mean, mad, eabs, out_hold;
     std::vector<unsigned> still, jstage;
+    // per-joint snap and trim
+    std::vector<double> pj_per_sum, pj_h_sum, pj_per_e;
+    std::vector<unsigned> pj_n, pj_tn, pj_tsum, pj_round, pj_tarm;
     Osc probe;
     Cross probe_cross;
     std::complex<double> z{1.0, 0.0}, rot_tick{1.0, 0.0};
@@ -134,6 +139,14 @@ struct cpgref {
         h_mean_prev.assign(N, 0.0);
         still.assign(N, 0);
         jstage.assign(N, CPG_STAGE_ADAPT);
+        pj_per_sum.assign(N, 0.0);
+        pj_h_sum.assign(N, 0.0);
+        pj_per_e.assign(N, 0.0);
+        pj_n.assign(N, 0);
+        pj_tn.assign(N, 0);
+        pj_tsum.assign(N, 0);
+        pj_round.assign(N, 0);
+        pj_tarm.assign(N, 0);
         f_prev.assign(N, 0.0);
         f_cur.assign(N, 0.0);
         mean.assign(N, 0.0);
@@ -214,8 +227,8 @@ struct cpgref {
     {
         probe = osc[0];
         probe_cross.init(probe.y());
-        meas_gen = meas_probe = 0.0;
-        meas_gen_n = meas_probe_n = 0;
+        meas_probe = 0.0;
+        meas_probe_n = 0;
     }
     void start_trim()
     {
@@ -262,7 +275,15 @@ struct cpgref {
                 const bool stat = x.period > 0.0 && h_avg_prev > 0.0 &&
                                   std::abs(h_avg - h_avg_prev) <= q27(cfg.stationary_q27) * h_avg;
                 const bool err_low = err < 6.0 * q27(cfg.lock_err_q27);
-                ok_cycles = stat && (err < q27(cfg.lock_err_q27) || (err_flat && err_low)) ? ok_cycles + 1 : 0;
+                if (stat && (err < q27(cfg.lock_err_q27) || (err_flat && err_low))) {
+                    ok_cycles++; // the lock window's periods: their mean is the teacher's period
+                    meas_gen += x.period;
+                    meas_gen_n++;
+                } else {
+                    ok_cycles = 0;
+                    meas_gen = 0.0;
+                    meas_gen_n = 0;
+                }
                 win_cycles++;
                 win_stat += stat ? 1 : 0;
                 if (win_cycles >= 2 * cfg.lock_cycles) {
@@ -282,9 +303,9 @@ struct cpgref {
             }
             break;
         case CPG_STAGE_SNAP:
-            if (x.period > 0.0 && meas_gen_n < cfg.measure_cycles) { meas_gen += x.period; meas_gen_n++; }
-            if (meas_gen_n >= cfg.measure_cycles && meas_probe_n >= cfg.measure_cycles) {
-                osc[0].h *= std::clamp(meas_probe / meas_gen, 1.0 - 1.0 / 16.0, 1.0 + 1.0 / 16.0);
+            if (meas_probe_n >= kProbeCycles) {
+                const double ratio = (meas_probe / meas_probe_n) / (meas_gen / meas_gen_n);
+                osc[0].h *= std::clamp(ratio, 1.0 - 1.0 / 16.0, 1.0 + 1.0 / 16.0);
                 if (++snap_round >= 2) { stage = CPG_STAGE_ANNEAL; halvings_done = 0; }
                 else start_probe();
             }
@@ -314,20 +335,87 @@ struct cpgref {
         }
         h_mean_prev[0] = x.h_mean;
     }
+    void pj_reset(unsigned j)
+    {
+        pj_per_sum[j] = pj_h_sum[j] = 0.0;
+        pj_n[j] = pj_tsum[j] = still[j] = 0;
+    }
+    void pj_boost(unsigned j)
+    {
+        const double cap = std::min(q27(cfg.k0_q27) * (1u << kPjBoostShift), 4.0);
+        k[j] = k[j] > cap / 2.0 ? cap : 2.0 * k[j];
+    }
+    bool adapting(unsigned j) const { return jstage[j] == CPG_STAGE_ADAPT || jstage[j] == CPG_STAGE_SNAP; }
     void per_joint_cycle(unsigned j)
     {
         const Cross &x = cross[j];
+        const unsigned m = pj_tn[j]; // teacher crossings during this cycle
+        pj_tn[j] = 0;
         if (jstage[j] == CPG_STAGE_ADAPT) {
-            still[j] = stationary(j) ? still[j] + 1 : 0;
-            if (still[j] >= cfg.lock_cycles) {
+            if (m >= kPjFar) {
+                pj_boost(j);
                 still[j] = 0;
-                k[j] = std::floor(k[j] * kQ27 / 2.0) / kQ27; // the core halves with >> 1
-                if (k[j] < q27(cfg.k_min_q27)) { osc[j].h = x.h_mean; jstage[j] = CPG_STAGE_ANNEAL; }
+            } else {
+                still[j] = stationary(j) ? still[j] + 1 : 0;
+                if (still[j] >= cfg.lock_cycles) {
+                    still[j] = 0;
+                    const double half = std::floor(k[j] * kQ27 / 2.0) / kQ27; // the core halves with >> 1
+                    if (half >= q27(cfg.k_min_q27)) {
+                        k[j] = half;
+                    } else {
+                        jstage[j] = CPG_STAGE_SNAP;
+                        pj_reset(j);
+                    }
+                }
             }
-        } else if (jstage[j] == CPG_STAGE_ANNEAL) {
-            if (++still[j] >= cfg.lock_cycles) { k[j] = 0.0; jstage[j] = CPG_STAGE_DONE; }
+        } else if (jstage[j] == CPG_STAGE_SNAP) {
+            if (!stationary(j)) {
+                jstage[j] = CPG_STAGE_ADAPT;
+                pj_reset(j);
+            } else {
+                pj_per_sum[j] += x.period;
+                pj_h_sum[j] += x.h_mean;
+                pj_tsum[j] += m;
+                if (++pj_n[j] >= cfg.measure_cycles) {
+                    if (pj_tsum[j] + 1 < pj_n[j] || pj_tsum[j] > pj_n[j] + 1) { // not 1:1
+                        pj_boost(j);
+                        jstage[j] = CPG_STAGE_ADAPT;
+                        pj_reset(j);
+                    } else {
+                        pj_per_e[j] = pj_per_sum[j] / pj_n[j];
+                        osc[j].h = pj_h_sum[j] / pj_n[j];
+                        k[j] = 0.0;
+                        jstage[j] = CPG_STAGE_TRIM;
+                        pj_round[j] = 0;
+                        pj_reset(j);
+                    }
+                }
+            }
+        } else if (jstage[j] == CPG_STAGE_TRIM) {
+            if (pj_round[j] == 0 && still[j] < kPjFreeSkip) {
+                still[j]++;
+            } else {
+                pj_per_sum[j] += x.period;
+                if (++pj_n[j] >= kPjFreeCycles) {
+                    const double ratio = std::clamp(pj_per_sum[j] / (pj_per_e[j] * pj_n[j]), 1.0 - 1.0 / 16.0, 1.0 + 1.0 / 16.0);
+                    osc[j].h *= ratio;
+                    pj_round[j]++;
+                    pj_reset(j);
+                    if (pj_round[j] >= kPjTrimRounds) jstage[j] = CPG_STAGE_DONE;
+                }
+            }
         }
         h_mean_prev[j] = x.h_mean;
+    }
+    void pj_teacher_cross(unsigned j, double q)
+    {
+        const double d = q - mean[j];
+        if (d < -mad[j] / 2.0) {
+            pj_tarm[j] = 1;
+        } else if (pj_tarm[j] && d >= 0.0) {
+            pj_tarm[j] = 0;
+            pj_tn[j]++;
+        }
     }
 
     // ---------------------------------------------------------------- tick
@@ -453,7 +541,7 @@ struct cpgref {
                 const double hp = probe.h;
                 const double yp = osc_step(probe, coef, 0.0, false);
                 if (probe_cross.update(yp, hp) && probe_cross.crossings > kProbeSkip &&
-                    meas_probe_n < cfg.measure_cycles) {
+                    meas_probe_n < kProbeCycles) {
                     meas_probe += probe_cross.period;
                     meas_probe_n++;
                 }
@@ -477,15 +565,22 @@ struct cpgref {
             out[j] = std::clamp(osc[j].y(), q27(cfg.lim_lo_q27[j]), q27(cfg.lim_hi_q27[j]));
             f_prev[j] = f_cur[j];
             f_cur[j] = have ? std::clamp(teach[j], -kFLimit, kFLimit) : 0.0;
-            if (have && !have_sample) f_prev[j] = f_cur[j];
+            if (have) {
+                teacher_stats(j, f_cur[j]);
+                pj_teacher_cross(j, f_cur[j]);
+                if (!have_sample) f_prev[j] = f_cur[j];
+            }
         }
-        if (have) have_sample = true;
+        if (have) {
+            have_sample = true;
+            n_samples++;
+        }
         for (unsigned j = 0; j < n; j++) {
             for (unsigned s = 1; s <= S; s++) {
                 const double kk = mode == CPG_MODE_FREE ? 0.0 : k[j];
                 const double kf = kk != 0.0 ? kk * forcing_at(j, s) : 0.0;
                 const double h = osc[j].h;
-                const double yo = osc_step(osc[j], coef, kf, jstage[j] == CPG_STAGE_ADAPT && learning);
+                const double yo = osc_step(osc[j], coef, kf, learning && adapting(j));
                 if (cross[j].update(yo, h)) {
                     if (j == 0) cycles++;
                     if (learning) per_joint_cycle(j);
@@ -493,13 +588,13 @@ struct cpgref {
             }
         }
         if (learning) {
-            unsigned frozen = 0, done = 0;
+            unsigned adapting_n = 0, done = 0;
             for (unsigned j = 0; j < n; j++) {
-                frozen += jstage[j] != CPG_STAGE_ADAPT;
+                adapting_n += jstage[j] == CPG_STAGE_ADAPT;
                 done += jstage[j] == CPG_STAGE_DONE;
             }
             stage = static_cast<int>(jstage[0]);
-            if (mode == CPG_MODE_LEARNING && frozen == n) mode = CPG_MODE_LOCKED;
+            mode = adapting_n > 0 ? CPG_MODE_LEARNING : CPG_MODE_LOCKED;
             if (done == n && teacher_needed) {
                 teacher_needed = false;
                 have_params = true;
