@@ -51,8 +51,10 @@ Q16 = float(1 << 16)
 ACCEPT_OFF_S = 120.0
 ACCEPT_RMS_PCT = 3.0
 ACCEPT_DRIFT_RAD = 0.01
-# issue 2, item 3 (the paper's figure 2, per-joint layout): learned and kept within 0.5 %
-PER_JOINT_OMEGA_PCT = 0.5
+# issue 11, item 6 (the paper's figure 2, per-joint layout; issue 2 asked 0.5 %): the frequency
+# learned and kept within 0.1 % for sin(omega t), omega 2..15 rad/s
+PER_JOINT_OMEGA_PCT = 0.1
+PER_JOINT_WINDOW_S = 10.0
 
 # Longest learning or free-running time: one hour is 180 000 ticks at 20 ms, tens of MB recorded.
 MAX_RUN_S = 3600.0
@@ -162,6 +164,16 @@ class Controller:
             self.lib.cpg_get_status(self.c, self.status)
         return self.status
 
+    def joint_summary(self, names: Sequence[str], stage_names: dict[int, str]) -> str:
+        """Per-joint layout: every oscillator's stage, measured omega and K, for a message."""
+        parts = []
+        for j, name in enumerate(names):
+            _check(self.lib.cpg_get_joint_status(self.c, j, self.status), "cpg_get_joint_status")
+            st = self.status
+            omega = f"{st.omega_q16 / Q16:.4g} rad/s" if st.omega_q16 > 0 else "no period yet"
+            parts.append(f"{name} {stage_names.get(st.stage, st.stage)}, omega {omega}, K {st.k_q27 / Q27:.3g}")
+        return "; ".join(parts)
+
     def generator_output(self) -> int:
         """y = [ue]+ - [uf]+ of the rhythm generator / of the plotted joint's oscillator."""
         return int(self.lib.cpg_osc_output(self.c.osc + (self.rhythm if self.per_joint else 0)))
@@ -235,13 +247,19 @@ def run(teacher: Teacher, ffi: Any, lib: Any, opts: LearnOptions) -> tuple[Learn
             break
         if k % per_s == 0:
             bar.update(1)
+            detail = f"K {rec.k[k - 1]:.3g}" if ctl.per_joint else f"err {100 * rec.err[k - 1]:.1f} %"
             bar.set_postfix_str(f"{mode_names.get(mode, mode)}/{stage_names.get(st.stage, st.stage)} "
-                                f"omega {rec.omega[k - 1]:.4g} rad/s err {100 * rec.err[k - 1]:.1f} %", refresh=False)
+                                f"omega {rec.omega[k - 1]:.4g} rad/s {detail}", refresh=False)
     bar.close()
     wall_learn = time.perf_counter() - wall0
     if t_off is None:
         assert st is not None
         omega = rec.omega[k - 1]
+        if ctl.per_joint:  # the paper's layout has no readouts: each oscillator's own figures
+            raise LearnError(
+                f"learn: the CPG did not reach free running within --max-learn-s {opts.max_learn_s:g} s of simulated time "
+                f"(mode {mode_names.get(int(rec.mode[k - 1]))}; teacher's omega {2 * np.pi / teacher.period:.4g} rad/s; "
+                f"{ctl.joint_summary(teacher.joints, stage_names)}); nothing written", 3)
         raise LearnError(
             f"learn: the CPG did not reach free running within --max-learn-s {opts.max_learn_s:g} s of simulated time "
             f"(mode {mode_names.get(int(rec.mode[k - 1]))}, stage {stage_names.get(int(rec.stage[k - 1]))}, "
@@ -302,10 +320,14 @@ def figures(trace: LearnTrace, teacher: Teacher, info: dict[str, float], opts: L
     if trace.layout == "per-joint":
         # the paper's figure-2 experiment (issue 2, item 3): the frequency learned and kept
         w = trace.teacher_omega
-        per_joint = [window_omegas(trace.t[sl], trace.out[sl, j], trace.period) for j in moving]
+        # windows of >= 10 s (and >= 4 periods): a crossing interpolated between 20 ms samples is
+        # off by ~0.1 ms, 0.05 % of a 4-period window at 15 rad/s
+        win = max(4, min(math.ceil(PER_JOINT_WINDOW_S / trace.period), math.floor(free_s / (2 * trace.period))))
+        per_joint = [window_omegas(trace.t[sl], trace.out[sl, j], trace.period, win) for j in moving]
         first = np.array([o[0] if o.size else np.nan for o in per_joint])
         dev = max(float(np.max(np.abs(o / w - 1.0))) if o.size else np.inf for o in per_joint)
         free.update({
+            "omega_window_periods": win,
             "omega_learned_rad_s": {trace.joints[j]: float(v) for j, v in zip(moving, first)},
             "omega_learned_error_pct": float(100.0 * np.max(np.abs(first / w - 1.0))),
             "omega_max_deviation_pct": 100.0 * dev,
@@ -372,7 +394,7 @@ def report_lines(fig: dict[str, Any]) -> list[str]:
     off = f"locked at {c['locked_s']:.2f} s; teacher off at {c['teacher_off_s']:.2f} s simulated ({c['wall_s']:.2f} s wall)"
     if ctl["layout"] == "per-joint":
         lines.append(off)
-        lines.append(f"free running {f['duration_s']:.1f} s: frequency measured from the outputs (4-period windows):")
+        lines.append(f"free running {f['duration_s']:.1f} s: frequency measured from the outputs ({f['omega_window_periods']}-period windows):")
         lines += [f"  {j:5s} learned {v:.6g} rad/s" for j, v in f["omega_learned_rad_s"].items()]
         lines += [
             f"  learned within {f['omega_learned_error_pct']:.4f} % of the teacher  [acceptance <= {a['omega_within_pct']:g} %: {ok[a['omega_learned_ok']]}]",

@@ -100,7 +100,8 @@ def plot_fig2(tr: LearnTrace, path: str | os.PathLike[str], title: str = "") -> 
     axs[1].plot(tr.t[sel], scale(tr.gen_y[sel]), color=CPG_COLOR, label=y_label)
     axs[1].plot(tr.t[sel], q_show[sel], color=TEACHER_COLOR, label=q_label + " (ignored after teacher-off)")
     if tr.t_off is not None:
-        axs[1].axvline(tr.t_off, color="k", ls="--", lw=1, label="teacher off (F = 0)")
+        # per-joint: F = 0 already from the trim on (K = 0 in (d)), the teacher goes when all are done
+        axs[1].axvline(tr.t_off, color="k", ls="--", lw=1, label="teacher off" if paper else "teacher off (F = 0)")
     axs[1].set_title("(b) after adaptation, around teacher-off", loc="left", fontsize=10)
     axs[1].legend(loc="upper right", fontsize=8)
     lim = 1.6 if not paper else 1.15 * max(np.abs(tr.gen_y).max(), np.abs(q_show).max())
