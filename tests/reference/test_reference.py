@@ -85,3 +85,29 @@ def test_per_joint_layout_free_run_matches_reference(both):
     of, _ = run(ffi, lib, fixed, None, n_ticks=n)
     od, _ = ref.run(None, n_ticks=n)
     assert np.abs(of - od).max() <= 1e-3
+
+
+@pytest.mark.parametrize("omega", [2.0, 5.0, 9.0, 15.0])
+def test_per_joint_learning_follows_the_reference(both, omega):
+    """The per-joint schedule (boost, snap, refusal, trim) in both models from tau1 = 0.3: they
+    learn the same frequency (h within 1e-5) and, where the approach is not chaotic, pass the
+    same stages at the same ticks. At 15 rad/s (6.4 times the start) the boosted coupling makes
+    the approach chaotic: 1e-9 apart at first, the two paths part, and only the result is
+    compared."""
+    ffi, lib = both
+    cfg = default_config(ffi, lib, 1, "per_joint")
+    cfg.lim_lo_q27[0], cfg.lim_hi_q27[0] = -(15 << 27), 15 << 27
+    dt = cfg.tick_us * 1e-6
+    teach = np.sin(omega * np.arange(int(120 / dt)) * dt)[:, None]
+    c, of, mf = learned(ffi, lib, cfg, teach)
+    ref = RefModel(ffi, lib, cfg)
+    ref.learn()
+    od, md = ref.run(teach)
+    assert mf[-1] == 3 and md[-1] == 3
+    h_fixed, h_double = c.osc[0].h_q27 / 2**27, ref.status().h
+    assert h_fixed == pytest.approx(h_double, rel=1e-5)
+    if omega < 15:
+        assert np.array_equal(mf, md)
+        assert np.abs(of[: int(10 / dt)] - od[: int(10 / dt)]).max() < 2e-3
+    print(f"\nsin {omega:g}t: free at tick {int(np.argmax(mf == 3))} (double {int(np.argmax(md == 3))}), "
+          f"h {h_fixed:.8f} vs {h_double:.8f}", end="")

@@ -198,21 +198,35 @@ def test_make_sine_is_the_papers_signal(tmp_path: Path) -> None:
     bad = subprocess.run([PY, "-m", "teachers.make_sine", "--out", str(tmp_path / "x.csv"), "--amplitude", "3"],
                          cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and "does not fit hj1's limits" in bad.stderr and not (tmp_path / "x.csv").exists()
+    f2 = tmp_path / "h2.csv"
+    r = subprocess.run([PY, "-m", "teachers.make_sine", "--amplitude", "0.8", "--second", "0.4", "--out", str(f2)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    tch = read_teacher(f2)
+    np.testing.assert_allclose(tch.q[:, 0], 0.8 * np.sin(5 * tch.t) + 0.4 * np.sin(10 * tch.t), atol=1e-9)
+    assert tch.period == pytest.approx(2 * np.pi / 5) and tch.metadata["second_harmonic_rad"] == "0.4"
+    # the peak of 2 sin x + 0.5 sin 2x is 2.20 rad, past hj1's 2.09 although each term fits
+    bad = subprocess.run([PY, "-m", "teachers.make_sine", "--out", str(tmp_path / "y.csv"), "--amplitude", "2", "--second", "0.5"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and "does not fit hj1's limits" in bad.stderr and not (tmp_path / "y.csv").exists()
 
 
 @pytest.mark.slow
 def test_per_joint_layout_reproduces_the_papers_figure_2(tmp_path: Path) -> None:
-    """Issue 2, item 3 through the command: sin 5t learned from tau1 = 0.3 to within 0.5 % and
-    kept within 0.5 % for 60 s after F = 0. The frequency is re-measured here from the zero
-    crossings of an independent run of the core through the firmware helper's batch driver."""
+    """Issue 11, item 6 through the command with its defaults (no options but the layout): sin 5t
+    learned from tau1 = 0.3 to within 0.1 % and kept within 0.1 % for 60 s after F = 0. The
+    frequency is re-measured here from the zero crossings of an independent run of the core
+    through the firmware helper's batch driver."""
     f = tmp_path / "sin5t.csv"
     subprocess.run([PY, "-m", "teachers.make_sine", "--out", str(f)], cwd=ROOT, check=True, capture_output=True, timeout=60)
     out = tmp_path / "pj"
-    r = learn(str(f), "--layout", "per-joint", "--max-learn-s", "300", "--out", str(out), timeout=120)
+    r = learn(str(f), "--layout", "per-joint", "--out", str(out), timeout=120)
     assert r.returncode == 0, r.stderr
     fig = json.loads((out / "summary.json").read_text())
     assert fig["controller"]["layout"] == "per-joint"
+    assert fig["acceptance"]["omega_within_pct"] == 0.1
     assert fig["acceptance"]["omega_learned_ok"] and fig["acceptance"]["omega_kept_ok"], fig["free_run"]
+    assert "readout" not in r.stdout and "RMS error" not in r.stdout  # two-layer fields
     for name in ("fig2_rhythm.png", "fig3_joints.png"):
         with Image.open(out / name) as im:
             im.verify()
@@ -239,8 +253,55 @@ def test_per_joint_layout_reproduces_the_papers_figure_2(tmp_path: Path) -> None
     i = np.flatnonzero((x[:-1] < 0) & (x[1:] >= 0))
     tc = tt[i] + (-x[i]) / (x[i + 1] - x[i]) * tick
     omega = 2 * np.pi * (tc.size - 1) / (tc[-1] - tc[0])
-    assert omega == pytest.approx(5.0, rel=5e-3)
+    assert omega == pytest.approx(5.0, rel=1e-3)
     assert omega == pytest.approx(fig["free_run"]["omega_learned_rad_s"]["hj1"], rel=1e-3)  # first 4 periods vs all 60 s
+
+
+def test_per_joint_failure_names_only_per_joint_figures(tmp_path: Path) -> None:
+    """The paper's layout has no readouts: its time-out line gives each oscillator's stage, omega
+    and K, not the two-layer readout error."""
+    f = tmp_path / "sin5t.csv"
+    subprocess.run([PY, "-m", "teachers.make_sine", "--out", str(f)], cwd=ROOT, check=True, capture_output=True, timeout=60)
+    r = learn(str(f), "--layout", "per-joint", "--max-learn-s", "5", "--out", str(tmp_path / "o"))
+    assert r.returncode == 3
+    last = r.stderr.strip().splitlines()
+    assert len(last) == 1 and "did not reach free running within --max-learn-s 5 s" in last[0], r.stderr
+    assert "hj1 adapt, omega" in last[0] and ", K 0.9" in last[0] and "readout" not in last[0], last[0]
+
+
+def test_two_layer_learns_two_harmonics_within_its_defaults(tmp_path: Path) -> None:
+    """0.8 sin 5t + 0.4 sin 10t (made by the command) through the two-layer CPG with every default:
+    exit 0 and the command's own acceptance line passes (teacher off <= 120 s, free-run RMS <= 3 %).
+    The RMS is recomputed here from the teacher's formula against the core run again through the
+    batch driver."""
+    f = tmp_path / "h2.csv"
+    subprocess.run([PY, "-m", "teachers.make_sine", "--amplitude", "0.8", "--second", "0.4", "--out", str(f)],
+                   cwd=ROOT, check=True, capture_output=True, timeout=60)
+    out = tmp_path / "h2"
+    r = learn(str(f), "--out", str(out), timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "[acceptance <= 120 s: ok]" in r.stdout and "FAIL" not in r.stdout, r.stdout
+    fig = json.loads((out / "summary.json").read_text())
+    assert all(v for k, v in fig["acceptance"].items() if k.endswith("_ok")), fig["acceptance"]
+
+    from teachers.firmware import default_config, load, run
+
+    ffi, lib = load()
+    cfg = default_config(ffi, lib, 1)
+    lo, hi = JOINTS["hj1"].lower_rad, JOINTS["hj1"].upper_rad
+    cfg.lim_lo_q27[0], cfg.lim_hi_q27[0] = int(round(lo * 2**27)), int(round(hi * 2**27))
+    cpg = ffi.new("cpg_t *")
+    assert lib.cpg_init(cpg, cfg) == 0 and lib.cpg_learn(cpg) == 0
+    tick = 0.02
+    t = np.arange(int(180 / tick)) * tick
+    q = 0.8 * np.sin(5 * t) + 0.4 * np.sin(10 * t)
+    y, mode = run(ffi, lib, cpg, q[:, None])
+    i_free = int(np.argmax(mode == 3))
+    assert mode[i_free] == 3 and (i_free + 1) * tick == pytest.approx(fig["convergence"]["teacher_off_s"], abs=1e-9)
+    w = slice(i_free + 1, i_free + 1 + int(round(60 / tick)))
+    rms_pct = 100 * np.sqrt(np.mean((y[w, 0] - q[w]) ** 2)) / ((q.max() - q.min()) / 2)
+    assert rms_pct <= 3.0
+    assert rms_pct == pytest.approx(fig["free_run"]["rms_pct"]["hj1"], rel=0.05, abs=0.01)
 
 
 def test_outputs_are_replaced_together_or_not_at_all(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
