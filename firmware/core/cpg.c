@@ -45,12 +45,13 @@ int cpg_default_config(cpg_config_t *cfg, cpg_layout_t layout, unsigned n_joints
     cfg->beta_q27 = Q27(5, 2);
     cfg->w_q27 = Q27(5, 2);
     cfg->u0_q27 = Q27(5, 1);
-    cfg->k0_q27 = Q27(9, 10); /* the paper's K0 */
+    cfg->k0_q27 = Q27(3, 10); /* two-layer: seeded from the teacher's period, a strong K only hurts */
     cfg->k_min_q27 = Q27(3, 160);
     cfg->stationary_q27 = Q27(2, 1000);
     cfg->mu_q27 = Q27(1, 5);
     cfg->lock_err_q27 = Q27(5, 100);
     if (layout == CPG_LAYOUT_PER_JOINT) {
+        cfg->k0_q27 = Q27(9, 10); /* the paper's K0 */
         /* no halving before the snap: the snap and trim remove the rule's bias at any K, and
          * every halving waits lock_cycles more cycles (10 s at 2 rad/s) */
         cfg->k_min_q27 = cfg->k0_q27;
@@ -312,14 +313,15 @@ static void start_trim(cpg_t *c)
 
 #define INV_TWO_PI_Q27 21361415 /* 1 / (2 pi) */
 #define TRIM_MIN_TICKS 256u
+/* One round: the snap leaves ~5e-5, so over a half of >= 256 ticks the phase runs < 0.01 rad,
+ * well inside the lag estimate's linear range (a coarse round first was needed at 7.5e-4) */
+#define TRIM_ROUNDS 1u
 static void trim_cycle(cpg_t *c)
 {
     fix_ctx_t *fx = &c->fx;
     c->trim_cycle++;
     if (c->trim_half == 0u) {
-        /* round 0 is short (coarse, it keeps the phase from running far), round 1 long */
-        if (c->trim_cycle >= (c->cfg.measure_cycles + 1u) / 2u
-            && (c->trim_round == 0u || c->trim_ticks >= TRIM_MIN_TICKS)) {
+        if (c->trim_cycle >= (c->cfg.measure_cycles + 1u) / 2u && c->trim_ticks >= TRIM_MIN_TICKS) {
             c->trim_lag_a_q27 = sratio64(fx, c->trim_num, c->trim_den);
             c->trim_span = c->trim_cycle;
             c->trim_half = 1u;
@@ -337,7 +339,7 @@ static void trim_cycle(cpg_t *c)
         const int32_t rel = fix_clamp(fix_mul(fx, drift, INV_TWO_PI_Q27), -(FIX_ONE >> 6), FIX_ONE >> 6);
         c->osc[0].h_q27 = fix_mac(fx, c->osc[0].h_q27, c->osc[0].h_q27, rel);
         c->trim_round++;
-        if (c->trim_round >= 2u) {
+        if (c->trim_round >= TRIM_ROUNDS) {
             c->trimmed = 1u;
             c->stage = (uint8_t)CPG_STAGE_RELEASED;
             c->stage_cycles = 0u;

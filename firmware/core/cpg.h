@@ -34,10 +34,9 @@
  *    LOCKED/TRIM     F = 0, readouts frozen: the phase lag of the readouts behind the teacher,
  *                    d = sum(e * dy/dphi) / sum((dy/dphi)^2), is measured over two equal halves
  *                    of H cycles each; (d2 - d1) / H is the drift per cycle, 2 pi df / f, and h
- *                    is corrected by it. Twice: H = measure_cycles / 2 (coarse, so the phase
- *                    does not run far), then H >= measure_cycles / 2 and >= 256 ticks (fine).
- *                    The snap leaves ~5e-5; the trim gets to ~1e-6, which a 60 s free run at
- *                    4.5 Hz needs (270 cycles).
+ *                    is corrected by it, once, with H >= measure_cycles / 2 and >= 256 ticks.
+ *                    The snap leaves ~5e-5 (the phase runs < 0.01 rad in a half); the trim gets
+ *                    to ~1e-6, which a 60 s free run at 4.5 Hz needs (270 cycles).
  *                    Then RELEASED again, the final settle: 4 / mu_n ticks (mu_n = mu / (1 + nh),
  *                    the LMS time constant) in which the readouts absorb the phase offset the
  *                    trim left, then 32 / mu_n ticks at mu_n / 4 (4x less weight noise from a
@@ -275,8 +274,8 @@ typedef struct {
 } cpg_t;
 
 /* Defaults for a layout and joint count (limits +-pi/2, tau1 0.3, beta = w = 2.5, u0 = 5,
- * 20 ms tick, 20 sub-steps of 1 ms, ...; per-joint: the paper's K0 = 0.9 = k_min, 3 lock and 4
- * measure cycles). Returns CPG_OK or an error code. */
+ * 20 ms tick, 20 sub-steps of 1 ms, K0 = 0.3, ...; per-joint: the paper's K0 = 0.9 = k_min, 3 lock
+ * and 4 measure cycles). Returns CPG_OK or an error code. */
 int cpg_default_config(cpg_config_t *cfg, cpg_layout_t layout, unsigned n_joints);
 /* Validates cfg (error code, nothing touched on error) and initialises c in CPG_MODE_IDLE. */
 int cpg_init(cpg_t *c, const cpg_config_t *cfg);

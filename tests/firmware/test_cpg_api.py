@@ -42,7 +42,7 @@ BAD = [  # (field, value, error name)
     ("u0_q27", 0, "CPG_E_PARAM"),
     ("k0_q27", 0, "CPG_E_PARAM"),
     ("k0_q27", q(4.5), "CPG_E_PARAM"),
-    ("k_min_q27", q(1.0), "CPG_E_PARAM"),       # above k0 (0.9)
+    ("k_min_q27", q(0.5), "CPG_E_PARAM"),       # above k0
     ("stationary_q27", 0, "CPG_E_PARAM"),
     ("mu_q27", q(1.5), "CPG_E_PARAM"),
     ("lock_err_q27", 0, "CPG_E_PARAM"),

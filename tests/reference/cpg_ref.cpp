@@ -25,7 +25,7 @@ namespace {
 constexpr double kQ27 = 134217728.0;
 constexpr double kPi = 3.14159265358979323846;
 constexpr double kHMin = 1024.0 / kQ27, kHMax = 0.5;
-constexpr unsigned kEmaShift = 8, kBlendShift = 6, kProbeSkip = 3, kProbeCycles = 2, kTrimMinTicks = 256;
+constexpr unsigned kEmaShift = 8, kBlendShift = 6, kProbeSkip = 3, kProbeCycles = 2, kTrimMinTicks = 256, kTrimRounds = 1;
 constexpr double kFLimit = 4.0;
 constexpr double kSeedConst = 8.92112; // 2 pi / 0.70431
 // per-joint schedule (cpg.c PJ_*)
@@ -240,7 +240,7 @@ struct cpgref {
     {
         trim_cycle++;
         if (trim_half == 0) {
-            if (trim_cycle >= (cfg.measure_cycles + 1u) / 2u && (trim_round == 0 || trim_ticks >= kTrimMinTicks)) {
+            if (trim_cycle >= (cfg.measure_cycles + 1u) / 2u && trim_ticks >= kTrimMinTicks) {
                 trim_lag_a = trim_den > 0.0 ? trim_num / trim_den : 0.0;
                 trim_span = trim_cycle;
                 trim_half = 1;
@@ -253,7 +253,7 @@ struct cpgref {
             const double drift = (lag_b - trim_lag_a) / trim_span;
             osc[0].h += osc[0].h * std::clamp(drift / (2.0 * kPi), -1.0 / 64.0, 1.0 / 64.0);
             trim_round++;
-            if (trim_round >= 2) {
+            if (trim_round >= kTrimRounds) {
                 trimmed = true;
                 stage = CPG_STAGE_RELEASED;
                 stage_cycles = 0;

@@ -200,7 +200,7 @@ int cpgd_init(cpgd_t *c, unsigned n_joints, const double *lim_lo, const double *
     c->beta = 2.5;
     c->w = 2.5;
     c->u0 = 5.0;
-    c->k0 = 0.9; /* cpg_default_config: the paper's K0 */
+    c->k0 = 0.3;
     c->mu_n = 0.2 / (1.0 + (double)c->nh);
     c->step_s = 0.001;
     c->h0 = c->step_s / 0.3;
