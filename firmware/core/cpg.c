@@ -313,8 +313,9 @@ static void start_trim(cpg_t *c)
 
 #define INV_TWO_PI_Q27 21361415 /* 1 / (2 pi) */
 #define TRIM_MIN_TICKS 256u
-/* One round: the snap leaves ~5e-5, so over a half of >= 256 ticks the phase runs < 0.01 rad,
- * well inside the lag estimate's linear range (a coarse round first was needed at 7.5e-4) */
+/* One round: the snap leaves <= 1.3e-4, so over a half (>= 256 ticks, >= measure_cycles / 2
+ * cycles) the phase runs < 0.01 rad, inside the lag estimate's linear range (a short coarse
+ * round came first while the snap left 7.5e-4) */
 #define TRIM_ROUNDS 1u
 static void trim_cycle(cpg_t *c)
 {
@@ -614,7 +615,9 @@ static void teacher_stats(cpg_t *c, unsigned j, int32_t q)
     if (!c->have_sample) {
         c->mean_q27[j] = q;
         c->mad_q27[j] = 0;
-        c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
+        if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
+            c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
+        }
         return;
     }
     c->mean_q27[j] = fix_add(fx, c->mean_q27[j], fix_shr(fix_sub(fx, q, c->mean_q27[j]), sh));

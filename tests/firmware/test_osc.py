@@ -146,6 +146,10 @@ def test_per_joint_layout_learns_each_joints_own_frequency(core):
         assert abs(st.omega_q16 / 65536 / want - 1) < OMEGA_PCT / 100
         assert st.k_q27 == 0
     assert lib.cpg_get_joint_status(c, 2, st) == lib.CPG_E_JOINTS
+    # cpg.h: the per-joint blob uses osc[] only, every pattern entry stays zero
+    p = ffi.new("cpg_params_t *")
+    assert lib.cpg_export(c, p) == 0
+    assert not any(ffi.buffer(ffi.addressof(p, "pattern"))[:])
 
 
 def test_crossing_detector_measures_period_and_cycle_mean(core):

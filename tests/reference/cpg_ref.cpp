@@ -429,7 +429,12 @@ struct cpgref {
     }
     void teacher_stats(unsigned j, double q)
     {
-        if (!have_sample) { mean[j] = q; mad[j] = 0.0; W(j, 0) = q; return; }
+        if (!have_sample) {
+            mean[j] = q;
+            mad[j] = 0.0;
+            if (cfg.layout == CPG_LAYOUT_TWO_LAYER) W(j, 0) = q; // per-joint has no readouts
+            return;
+        }
         const double a = std::ldexp(1.0, -static_cast<int>(ema_shift(n_samples)));
         mean[j] += (q - mean[j]) * a;
         mad[j] += (std::abs(q - mean[j]) - mad[j]) * a;
