@@ -269,6 +269,7 @@ def test_per_joint_failure_names_only_per_joint_figures(tmp_path: Path) -> None:
     assert "hj1 adapt, omega" in last[0] and ", K 0.9" in last[0] and "readout" not in last[0], last[0]
 
 
+@pytest.mark.slow
 def test_two_layer_learns_two_harmonics_within_its_defaults(tmp_path: Path) -> None:
     """0.8 sin 5t + 0.4 sin 10t (made by the command) through the two-layer CPG with every default:
     exit 0 and the command's own acceptance line passes (teacher off <= 120 s, free-run RMS <= 3 %).
