@@ -49,7 +49,8 @@ def test_good_file_loads_then_the_bus_is_opened(fw, good_blob, tmp_path):
     (tmp_path / "cpg_params_0.bin").write_bytes(good_blob)
     rc, lines = load(fw, tmp_path)
     assert rc == 4 and "not a multicast address" in lines[-1], lines  # past the load: the bus
-    assert not any("load" in ln for ln in lines)
+    assert any("learned parameters loaded" in ln for ln in lines[:-1]), lines   # the load was accepted
+    assert not any("refused" in ln or "cannot" in ln for ln in lines), lines
 
 
 def test_directory(fw, tmp_path):

@@ -121,10 +121,12 @@ def test_the_command_line_sends_commands_before_a_sync(nv: Path, tmp_path: Path)
 
 def test_the_old_stop_freezes_the_walk_and_the_robot_falls(nv: Path, tmp_path: Path) -> None:
     """What issue 11 found: a stop that holds the posture in mid-step (now --stop-ramp-ticks 0)
-    felled the robot: at each of 3 phases."""
-    for k in STOP_TICKS[:3]:
-        r = walk(tmp_path, f"frozen{k}", nv, {k: [CMD_STOP]}, fw_args=("--stop-ramp-ticks", "0"))
-        assert r.summary["fell"], k
+    fells the robot. Whether a frozen posture falls depends on the phase it froze in, so: at most of
+    6 phases over two gait periods (the ramp stands at all 12: test_stop_ramps_a_walking_robot_to_standing)."""
+    fell = [k for k in STOP_TICKS[::2]
+            if walk(tmp_path, f"frozen{k}", nv, {k: [CMD_STOP]}, fw_args=("--stop-ramp-ticks", "0")).summary["fell"]]
+    print(f"\nfrozen stop: fell at {len(fell)} of 6 phases (ticks {fell})")
+    assert len(fell) >= 4, fell
 
 
 def test_forged_learn_and_hold_during_the_walk_are_refused_and_move_nothing(nv: Path, tmp_path: Path) -> None:
