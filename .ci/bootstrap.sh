@@ -41,6 +41,13 @@ if [[ ! -x .venv/bin/python || ! -f $stamp || $(cat "$stamp") != "$want" ]]; the
   # the stamp is written last, so an interrupted install is redone from scratch next time
   rm -rf .venv
   "$PY" -m venv .venv
-  .venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
+  log=build/bootstrap-pip.log
+  mkdir -p build
+  if ! .venv/bin/pip install -q --disable-pip-version-check --retries 2 --timeout 20 -r requirements.txt >"$log" 2>&1; then
+    tail -n 3 "$log" >&2
+    echo "bootstrap: pip could not install requirements.txt (whole output: $log); it needs PyPI once:" \
+         "run 'make setup' where the network is reachable, then 'make test' also runs offline" >&2
+    exit 1
+  fi
   echo "$want" > "$stamp"
 fi
