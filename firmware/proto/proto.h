@@ -13,6 +13,8 @@
  *   0x280+node   TPDO2 (IMU accelerometer, controller diagnostics)
  *   0x300+node   RPDO2 (controller teacher samples)
  *   0x380+node   TPDO3 (controller command diagnostics)
+ *   0x580+node   SDO response (server -> client), servo nodes
+ *   0x600+node   SDO request (client -> server), servo nodes
  * Nodes: 1..22 servos in SimSpark order (proto_joint_name), 23 IMU, 24 right foot, 25 left foot,
  * 32 the controller.
  *
@@ -61,6 +63,8 @@ extern "C" {
 #define PROTO_FC_TPDO2 0x280u
 #define PROTO_FC_RPDO2 0x300u
 #define PROTO_FC_TPDO3 0x380u
+#define PROTO_FC_SDO_TX 0x580u /* SDO server -> client (the drive's answers) */
+#define PROTO_FC_SDO_RX 0x600u /* SDO client -> server (the controller's requests) */
 #define PROTO_FC_HB 0x700u
 
 /* SYNC counter (CiA 301 synchronous counter overflow value 240): SYNC carries 1..240; every
@@ -143,6 +147,8 @@ typedef enum {
     PROTO_MSG_CTRL_CMD,    /* 0x220 */
     PROTO_MSG_CTRL_TEACH,  /* 0x320 */
     PROTO_MSG_CTRL_DIAG_CMD, /* 0x3A0 */
+    PROTO_MSG_SDO_REQ,     /* 0x600 + node, servo nodes 1..22 */
+    PROTO_MSG_SDO_RESP,    /* 0x580 + node, servo nodes 1..22 */
     PROTO_MSG_COUNT
 } proto_msg_kind_t;
 
@@ -191,6 +197,15 @@ typedef struct {
     uint8_t counter;
 } proto_ctrl_diag_cmd_t;
 typedef struct { uint8_t command, arg, counter; } proto_ctrl_cmd_t;
+/* One SDO frame (CiA 301) as the DBC splits it: command specifier, multiplexer, data. In a
+ * segment frame bytes 1..7 are data, i.e. index, subindex and data hold those bytes; the SDO
+ * client (firmware/canopen) works on the raw frame, the codec decodes it for tools and checks. */
+typedef struct {
+    uint8_t command;
+    uint16_t index;
+    uint8_t subindex;
+    uint32_t data;
+} proto_sdo_t;
 typedef struct {
     uint8_t bank;     /* 0..7 */
     uint8_t counter;
@@ -214,6 +229,7 @@ typedef struct {
         proto_ctrl_diag_cmd_t diag_cmd;
         proto_ctrl_cmd_t cmd;
         proto_ctrl_teach_t teach;
+        proto_sdo_t sdo;
     } u;
 } proto_msg_t;
 

@@ -7,6 +7,18 @@ static uint16_t get_u16(const uint8_t *d, unsigned at)
     return (uint16_t)((unsigned)d[at] | ((unsigned)d[at + 1u] << 8));
 }
 
+static uint32_t get_u32(const uint8_t *d, unsigned at)
+{
+    return (uint32_t)get_u16(d, at) | ((uint32_t)get_u16(d, at + 2u) << 16);
+}
+
+static void put_u32(uint8_t *d, unsigned at, uint32_t v)
+{
+    unsigned k;
+    for (k = 0u; k < 4u; k++)
+        d[at + k] = (uint8_t)((v >> (8u * k)) & 0xFFu);
+}
+
 static int16_t get_i16(const uint8_t *d, unsigned at)
 {
     uint16_t u = get_u16(d, at);
@@ -58,6 +70,8 @@ static const uint8_t proto_len[PROTO_MSG_COUNT] = {
     3u, /* CTRL_CMD */
     8u, /* CTRL_TEACH */
     8u, /* CTRL_DIAG_CMD */
+    8u, /* SDO_REQ */
+    8u, /* SDO_RESP */
 };
 
 /* identifier -> kind and node; PROTO_MSG_NONE when the id is not in the protocol */
@@ -98,6 +112,10 @@ static uint8_t classify(uint32_t id, uint8_t *node)
         return n == PROTO_NODE_CTRL ? (uint8_t)PROTO_MSG_CTRL_TEACH : (uint8_t)PROTO_MSG_NONE;
     case PROTO_FC_TPDO3:
         return n == PROTO_NODE_CTRL ? (uint8_t)PROTO_MSG_CTRL_DIAG_CMD : (uint8_t)PROTO_MSG_NONE;
+    case PROTO_FC_SDO_TX:
+        return n >= PROTO_NODE_SERVO_FIRST && n <= PROTO_NODE_SERVO_LAST ? (uint8_t)PROTO_MSG_SDO_RESP : (uint8_t)PROTO_MSG_NONE;
+    case PROTO_FC_SDO_RX:
+        return n >= PROTO_NODE_SERVO_FIRST && n <= PROTO_NODE_SERVO_LAST ? (uint8_t)PROTO_MSG_SDO_REQ : (uint8_t)PROTO_MSG_NONE;
     default:
         return PROTO_MSG_NONE;
     }
@@ -245,6 +263,13 @@ int proto_decode(const proto_frame_t *f, proto_msg_t *m)
             r.u.teach.q[s] = q;
         }
         break;
+    case PROTO_MSG_SDO_REQ:
+    case PROTO_MSG_SDO_RESP:
+        r.u.sdo.command = d[0];
+        r.u.sdo.index = get_u16(d, 1u);
+        r.u.sdo.subindex = d[3];
+        r.u.sdo.data = get_u32(d, 4u);
+        break;
     default:
         return PROTO_E_ID;
     }
@@ -263,6 +288,8 @@ static int node_ok(uint8_t kind, uint8_t node)
         return proto_node_known(node);
     case PROTO_MSG_SERVO_STATE:
     case PROTO_MSG_SERVO_CMD:
+    case PROTO_MSG_SDO_REQ:
+    case PROTO_MSG_SDO_RESP:
         return node >= PROTO_NODE_SERVO_FIRST && node <= PROTO_NODE_SERVO_LAST;
     case PROTO_MSG_IMU_GYRO:
     case PROTO_MSG_IMU_ACCEL:
@@ -290,6 +317,8 @@ static uint32_t kind_id(uint8_t kind, uint8_t node)
     case PROTO_MSG_IMU_ACCEL:
     case PROTO_MSG_CTRL_DIAG: return PROTO_FC_TPDO2 + node;
     case PROTO_MSG_CTRL_DIAG_CMD: return PROTO_FC_TPDO3 + node;
+    case PROTO_MSG_SDO_REQ: return PROTO_FC_SDO_RX + node;
+    case PROTO_MSG_SDO_RESP: return PROTO_FC_SDO_TX + node;
     default: return PROTO_FC_RPDO2 + node; /* CTRL_TEACH */
     }
 }
@@ -444,6 +473,13 @@ int proto_encode(const proto_msg_t *m, proto_frame_t *f)
         }
         break;
     }
+    case PROTO_MSG_SDO_REQ:
+    case PROTO_MSG_SDO_RESP:
+        d[0] = m->u.sdo.command;
+        put_u16(d, 1u, m->u.sdo.index);
+        d[3] = m->u.sdo.subindex;
+        put_u32(d, 4u, m->u.sdo.data);
+        break;
     default:
         return PROTO_E_KIND;
     }

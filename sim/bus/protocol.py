@@ -33,6 +33,8 @@ FC_RPDO1 = 0x200
 FC_TPDO2 = 0x280
 FC_RPDO2 = 0x300
 FC_TPDO3 = 0x380
+FC_SDO_TX = 0x580   # SDO server -> client
+FC_SDO_RX = 0x600   # SDO client -> server
 FC_HB = 0x700
 
 NODE_IMU = 23
@@ -130,7 +132,7 @@ class Decoded:
 
 def _kind_of(name: str) -> str:
     for prefix, kind in (("SERVO_STATE_", "servo_state"), ("SERVO_CMD_", "servo_cmd"), ("EMCY_", "emcy"),
-                         ("HB_", "hb")):
+                         ("HB_", "hb"), ("SDO_REQ_", "sdo_req"), ("SDO_RESP_", "sdo_resp")):
         if name.startswith(prefix):
             return kind
     return {"NMT": "nmt", "SYNC": "sync", "IMU_GYRO": "imu_gyro", "IMU_ACCEL": "imu_accel",
@@ -300,6 +302,9 @@ class Protocol:
         if info is None:
             raise FrameError("id", fid, f"frame 0x{fid:03X}: unknown identifier")
         data = bytes(msg.data)
+        if fid == FC_SYNC and not data:
+            # CiA 301 allows SYNC without the counter byte (canopen's sync.transmit() sends it)
+            return Decoded(info.name, info.kind, 0, {"counter": None})
         if len(data) != info.length:
             raise FrameError("length", fid, f"{info.name}: {len(data)} bytes, expected {info.length}")
         try:

@@ -41,6 +41,7 @@ typedef struct { uint8_t refused_state, refused_unlearned, refused_stale, refuse
                  uint8_t last_command; uint8_t last_result; uint8_t learned; uint8_t stopping; uint8_t counter; } proto_ctrl_diag_cmd_t;
 typedef struct { uint8_t command, arg, counter; } proto_ctrl_cmd_t;
 typedef struct { uint8_t bank; uint8_t counter; int16_t q[3]; } proto_ctrl_teach_t;
+typedef struct { uint8_t command; uint16_t index; uint8_t subindex; uint32_t data; } proto_sdo_t;
 typedef struct {
     uint8_t kind; uint8_t node;
     union {
@@ -48,13 +49,15 @@ typedef struct {
         proto_servo_state_t servo_state; proto_servo_cmd_t servo_cmd; proto_vec3_t vec3;
         proto_foot_t foot; proto_ctrl_status_t status; proto_ctrl_diag_t diag;
         proto_ctrl_diag_cmd_t diag_cmd; proto_ctrl_cmd_t cmd; proto_ctrl_teach_t teach;
+        proto_sdo_t sdo;
     } u;
 } proto_msg_t;
 enum {
     PROTO_MSG_NONE, PROTO_MSG_NMT, PROTO_MSG_SYNC, PROTO_MSG_EMCY, PROTO_MSG_HEARTBEAT,
     PROTO_MSG_SERVO_STATE, PROTO_MSG_SERVO_CMD, PROTO_MSG_IMU_GYRO, PROTO_MSG_IMU_ACCEL,
     PROTO_MSG_FOOT, PROTO_MSG_CTRL_STATUS, PROTO_MSG_CTRL_DIAG, PROTO_MSG_CTRL_CMD,
-    PROTO_MSG_CTRL_TEACH, PROTO_MSG_CTRL_DIAG_CMD, PROTO_MSG_COUNT
+    PROTO_MSG_CTRL_TEACH, PROTO_MSG_CTRL_DIAG_CMD, PROTO_MSG_SDO_REQ, PROTO_MSG_SDO_RESP,
+    PROTO_MSG_COUNT
 };
 #define PROTO_OK ...
 #define PROTO_E_NULL ...

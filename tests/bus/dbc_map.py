@@ -31,6 +31,8 @@ _FIELDS = {
                                    "stopping", "counter"]),
     "CTRL_CMD": ("cmd", ["command", "arg", "counter"]),
     "CTRL_TEACH": ("teach", ["bank", "counter"]),
+    "SDO_REQ": ("sdo", ["command", "index", "subindex", "data"]),
+    "SDO_RESP": ("sdo", ["command", "index", "subindex", "data"]),
 }
 _KIND = {
     "NMT": "PROTO_MSG_NMT", "SYNC": "PROTO_MSG_SYNC", "EMCY": "PROTO_MSG_EMCY", "HB": "PROTO_MSG_HEARTBEAT",
@@ -39,6 +41,7 @@ _KIND = {
     "CTRL_STATUS": "PROTO_MSG_CTRL_STATUS", "CTRL_DIAG": "PROTO_MSG_CTRL_DIAG",
     "CTRL_DIAG_CMD": "PROTO_MSG_CTRL_DIAG_CMD",
     "CTRL_CMD": "PROTO_MSG_CTRL_CMD", "CTRL_TEACH": "PROTO_MSG_CTRL_TEACH",
+    "SDO_REQ": "PROTO_MSG_SDO_REQ", "SDO_RESP": "PROTO_MSG_SDO_RESP",
 }
 
 
@@ -49,7 +52,7 @@ def load_db() -> cantools.database.Database:
 def family(name: str) -> str:
     """The message family (the C kind) of a DBC message name."""
     for fam in ("SERVO_STATE", "SERVO_CMD", "IMU_GYRO", "IMU_ACCEL", "CTRL_STATUS", "CTRL_DIAG_CMD",
-                "CTRL_DIAG", "CTRL_CMD", "CTRL_TEACH", "EMCY", "HB", "FOOT", "NMT", "SYNC"):
+                "CTRL_DIAG", "CTRL_CMD", "CTRL_TEACH", "SDO_REQ", "SDO_RESP", "EMCY", "HB", "FOOT", "NMT", "SYNC"):
         exact = fam.startswith("CTRL_")  # CTRL_DIAG_CMD is not a CTRL_DIAG
         if name == fam or (not exact and name.startswith(fam + "_")) or (fam == "FOOT" and name.startswith("FOOT")):
             return fam

@@ -46,7 +46,8 @@ def signal_values(msg: Any) -> st.SearchStrategy[dict[str, int]]:
 def test_dbc_covers_the_protocol() -> None:
     # 22 servos x (TPDO, RPDO, EMCY, HB) + IMU (2 + EMCY + HB) + 2 feet (1 + EMCY + HB)
     # + controller (status, diag, command diag, cmd, teach, EMCY, HB) + NMT + SYNC
-    assert len(MESSAGES) == 22 * 4 + 4 + 2 * 3 + 7 + 2
+    # + 22 servos x (SDO request, SDO response)
+    assert len(MESSAGES) == 22 * 4 + 4 + 2 * 3 + 7 + 2 + 22 * 2
     ids = [m.frame_id for m in MESSAGES]
     assert len(set(ids)) == len(ids)
     for m in MESSAGES:
