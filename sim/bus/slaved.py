@@ -19,7 +19,7 @@ import can
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import ExtraFrames, LinkStats, PeerLost, Plant
 from sim.bus.nodes import BusNodes
-from sim.bus.protocol import FrameError, Protocol, sync_delta
+from sim.bus.protocol import FrameError, Protocol, sync_delta, sync_next
 
 
 class SlavedDriver:
@@ -96,7 +96,8 @@ class SlavedDriver:
                 d, err = None, exc
             if d is not None and d.kind == "sync":
                 last = time.monotonic()
-                self._on_sync(int(d.values["counter"]), m, t_rx, extra, on_tick)
+                cnt = d.values["counter"]
+                self._on_sync(None if cnt is None else int(cnt), m, t_rx, extra, on_tick)
                 continue
             self.stats.frames_rx += 1
             self.log.frame(m, rx=True)
@@ -111,9 +112,12 @@ class SlavedDriver:
             elif d.kind == "emcy" and d.node == 32:
                 self.stats.ctrl_emcy += 1
 
-    def _on_sync(self, c: int, m: can.Message, t_rx: float, extra: Optional[ExtraFrames],
+    def _on_sync(self, c: Optional[int], m: can.Message, t_rx: float, extra: Optional[ExtraFrames],
                  on_tick: Optional[Callable[[dict[str, Any]], None]]) -> None:
-        if self.k > 0:
+        if c is None:
+            # SYNC without the counter byte (CiA 301 allows it): the drives count cycles themselves
+            c = sync_next(self.counter)
+        elif self.k > 0:
             d = sync_delta(self.counter, c)
             if d == 0:
                 self.stats.duplicate += 1
