@@ -71,6 +71,10 @@ class RunConfig:
     world_options: Optional[Any] = None       # sim.options.WorldOptions for --sim ode (default: the server's)
     # which simulator the drives act on: "ode" (ours, ground truth) or "simspark" (a running
     # rcssserver3d through sim.simspark.server_world; pose estimated; its cycle paces the lockstep)
+    # the controller's CANopen start-up of the drives (cpgwalk-fw --canopen-boot): full (NMT reset,
+    # SDO configuration, CiA 402 enable), enable (drives that stored their configuration), none
+    # (drives already enabled). The simulated drives power up accordingly.
+    canopen_boot: str = "full"
     sim: str = "ode"
     server_host: str = "127.0.0.1"
     server_port: int = 3100
@@ -178,6 +182,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             fw_args += ["--rhythm", "rlj3"]
     if cfg.scenario == "free" and cfg.fw_load is not False:
         fw_args += ["--load", str(cfg.load_slot)]
+    fw_args += ["--canopen-boot", cfg.canopen_boot]
     fw_args += list(cfg.fw_args)
 
     log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
@@ -194,7 +199,10 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     t_run: Optional[float] = None
     stopped_early = False
     try:
-        nodes = BusNodes(proto, tick_s=cfg.tick_s)
+        if cfg.canopen_boot not in ("full", "enable", "none"):
+            raise ValueError(f"canopen_boot must be full, enable or none, got {cfg.canopen_boot!r}")
+        nodes = BusNodes(proto, tick_s=cfg.tick_s, preconfigured=cfg.canopen_boot == "none",
+                         stored_csp=cfg.canopen_boot == "enable")
         cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
@@ -242,7 +250,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
                 plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
                 ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
                                       peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                      peer_alive=fw.alive_problem if fw is not None else None)
+                                      peer_alive=fw.alive_problem if fw is not None else None,
+                                      canopen_boot=cfg.canopen_boot != "none")
                 drv = ldrv
                 ldrv.connect()
                 t_run = time.perf_counter()
@@ -313,6 +322,9 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     sim_s = max(world.time, cfg.tick_s)
     summary["bus_load_pct_measured"] = round(log.load_pct(sim_s), 3)
     summary["bus_overrun_cycles"] = log.overrun_cycles
+    summary["canopen_boot"] = cfg.canopen_boot
+    summary["boot_frames"] = log.boot_frames
+    summary["boot_wire_ms"] = round(log.boot_wire_s * 1000.0, 3)
     try:
         from firmware.proto.busload import bus_load_pct
         banks = len({proto.teach_bank_of[j] for j in joints}) if scen.teacher is not None else 0

@@ -462,10 +462,16 @@ static int apply_command(ctrl_t *c, uint8_t command, uint8_t arg, uint8_t next)
         if (!held)
             return refuse(c, command, PROTO_CMD_REFUSED_STATE, "command refused: resume with nothing held (a=command, b=CPG mode)", st.mode);
         prev = c->started ? c->counter : 0u;
+        if ((c->hold & CTRL_HOLD_DRIVE) && c->drive_bad != 0u) {
+            c->recover_due |= c->drive_bad; /* fault reset + enable sequence: the platform's master */
+            return refuse(c, command, PROTO_CMD_REFUSED_STALE,
+                          "command refused: resume while a drive is lost or in fault, recovery started (a=command, b=drives bits)",
+                          (int32_t)c->drive_bad);
+        }
         if ((c->hold & CTRL_HOLD_WATCHDOG) && !servos_fresh(c, prev, &node))
             return refuse(c, command, PROTO_CMD_REFUSED_STALE,
                           "command refused: resume while a watched servo is stale, hold kept (a=command, b=node)", (int32_t)node);
-        if (c->hold & CTRL_HOLD_WATCHDOG)
+        if (c->hold & (CTRL_HOLD_WATCHDOG | CTRL_HOLD_DRIVE))
             emcy_queue(c, 2u, PROTO_EMCY_NO_ERROR, 0u); /* EMCY "error reset" (CiA 301: code 0) */
         c->hold = 0u;
         return accept(c, command, "resume: hold released (a=command, b=tick)", (int32_t)c->n.ticks);
@@ -494,6 +500,8 @@ static void check_servos(ctrl_t *c, uint8_t prev, uint8_t counter)
             continue; /* armed by its first state frame */
         if (c->servo[j].counter == prev) {
             c->stale[j] = 0u;
+            if (c->cfg.drive_fault_hold && (c->servo[j].status & PROTO_SERVO_FAULT) && !((c->drive_bad >> j) & 1u))
+                ctrl_drive_event(c, (uint8_t)(j + 1u), PROTO_EMCY_DRIVE_FAULT);
             continue;
         }
         c->n.rx_lost = sat_inc(c->n.rx_lost);
@@ -700,7 +708,7 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
         m.node = PROTO_NODE_CTRL;
         m.u.emcy.error_code = c->emcy_code;
         /* the error register as it stands: generic + communication while the watchdog holds */
-        m.u.emcy.error_register = (uint8_t)((c->hold & CTRL_HOLD_WATCHDOG) ? PROTO_EMCY_REG_GENERIC | PROTO_EMCY_REG_COMM : 0u);
+        m.u.emcy.error_register = (uint8_t)((c->hold & (CTRL_HOLD_WATCHDOG | CTRL_HOLD_DRIVE)) ? PROTO_EMCY_REG_GENERIC | PROTO_EMCY_REG_COMM : 0u);
         m.u.emcy.info = c->emcy_info;
         m.u.emcy.counter = counter;
         tx(c, &m);
@@ -771,6 +779,28 @@ int ctrl_tick(ctrl_t *c, uint8_t counter)
     if (c->log_quiet != 0u)
         log_flush(c);
     return mode < 0 ? mode : (int)st.mode;
+}
+
+void ctrl_drive_event(ctrl_t *c, uint8_t node, uint16_t code)
+{
+    if (c == 0 || node < PROTO_NODE_SERVO_FIRST || node > PROTO_NODE_SERVO_LAST)
+        return;
+    c->drive_bad |= 1u << (node - 1u);
+    c->hold = (uint8_t)(c->hold | CTRL_HOLD_DRIVE);
+    emcy_queue(c, 3u, code, node);
+    LOG(c, PORT_LOG_ERROR, code == PROTO_EMCY_HEARTBEAT ? "drive lost (heartbeat): gait stopped, posture held (a=node, b=tick)"
+                                                        : "drive in fault: gait stopped, posture held (a=node, b=tick)",
+        node, c->n.ticks + 1u);
+}
+
+void ctrl_drive_ok(ctrl_t *c, uint8_t node)
+{
+    if (c == 0 || node < PROTO_NODE_SERVO_FIRST || node > PROTO_NODE_SERVO_LAST)
+        return;
+    c->drive_bad &= ~(1u << (node - 1u));
+    c->recover_due &= ~(1u << (node - 1u));
+    LOG(c, PORT_LOG_INFO, "drive recovered: fault reset and enabled again; resume releases the hold (a=node, b=tick)",
+        node, c->n.ticks + 1u);
 }
 
 void ctrl_retransmit(ctrl_t *c)

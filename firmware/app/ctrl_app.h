@@ -77,6 +77,7 @@ extern "C" {
 /* ctrl_t.hold bits: why the posture is held */
 #define CTRL_HOLD_WATCHDOG 0x01u
 #define CTRL_HOLD_COMMAND 0x02u
+#define CTRL_HOLD_DRIVE 0x04u   /* a drive lost (CANopen heartbeat) or in FAULT (co_master.h) */
 /* EMCY inhibit time of the command answers (CiA 301 object 0x1015): at most one per 100 ms */
 #define CTRL_EMCY_INHIBIT_US 100000u
 
@@ -109,6 +110,8 @@ typedef struct {
     int16_t home[PROTO_N_SERVOS];   /* posture before the CPG runs and for joints it does not
                                        drive, 1e-4 rad, inside the limits */
     ctrl_hdg_config_t hdg;          /* heading reflex, off by default (all 0) */
+    uint8_t drive_fault_hold;       /* 1: a watched servo whose state says fault holds the posture
+                                       (CTRL_HOLD_DRIVE, EMCY 0xFF20); default 0 */
 } ctrl_config_t;
 
 typedef struct {
@@ -174,6 +177,9 @@ typedef struct {
     uint8_t log_quiet;              /* bit k: log kind k has lines not shown */
     uint32_t ticks_per_s;           /* the rate limits' second */
     ctrl_ratelog_t logs[CTRL_N_LOG];
+    uint32_t drive_bad;             /* bit j: servo j lost or in fault since its last recovery */
+    uint32_t recover_due;           /* bit j: resume asked for servo j's recovery (the platform
+                                       runs it: co_recover, then ctrl_drive_ok) */
     ctrl_counters_t n;
 } ctrl_t;
 
@@ -199,6 +205,12 @@ void ctrl_retransmit(ctrl_t *c);
  * uses it before the first tick). Returns CTRL_OK, CTRL_E_REFUSED (c->last_result says why) or
  * the negative code of a failed store/load. */
 int ctrl_command(ctrl_t *c, uint8_t command, uint8_t arg);
+/* A drive (servo node) is lost or in fault (the CANopen master's heartbeat consumer, or its
+ * state's fault bit): the posture is held (CTRL_HOLD_DRIVE) and EMCY `code` (info = node) goes
+ * out with this tick's frames. resume then asks for its recovery (ctrl_t.recover_due) and is
+ * refused (`stale`) until the platform reports it with ctrl_drive_ok(). */
+void ctrl_drive_event(ctrl_t *c, uint8_t node, uint16_t code);
+void ctrl_drive_ok(ctrl_t *c, uint8_t node);
 
 #ifdef __cplusplus
 }

@@ -87,7 +87,10 @@ extern "C" {
 #define PROTO_EMCY_GENERIC 0x1000u
 #define PROTO_EMCY_PDO_LENGTH 0x8210u   /* PDO not processed due to length error */
 #define PROTO_EMCY_RPDO_TIMEOUT 0x8250u /* a cyclic input stopped arriving (the watchdog) */
-#define PROTO_EMCY_HEARTBEAT 0x8130u    /* heartbeat / life guard error */
+#define PROTO_EMCY_HEARTBEAT 0x8130u    /* heartbeat / life guard error (a drive lost) */
+/* the controller's EMCY for a drive that reports FAULT (CiA 402 statusword / compact fault bit):
+ * device specific class, info = the drive's node */
+#define PROTO_EMCY_DRIVE_FAULT 0xFF20u
 /* the controller's answer to a CTRL_CMD it did not carry out: class 0xFF00 "device specific"
  * (CiA 301 leaves the low byte to the manufacturer): 0xFF00 | PROTO_CMD_REFUSED_* or
  * PROTO_CMD_FAILED, info = the command */

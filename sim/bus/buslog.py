@@ -39,6 +39,10 @@ class BusLog:
         self.frames = 0
         self.busy_bits = 0
         self.overrun_cycles = 0
+        self.boot_frames = 0        # the controller's CANopen boot (before simulated time runs)
+        self.boot_bits = 0
+        self.boot_wire_s = 0.0      # its length on the 1 Mbit/s wire, back to back
+        self._offset = 0.0
         self._wire_t = 0.0
         self._cycle_t = 0.0
         self._tmp: Optional[pathlib.Path] = None
@@ -48,8 +52,17 @@ class BusLog:
             self._tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
             self._writer = can.CanutilsLogWriter(str(self._tmp), channel=channel)
 
+    def boot_end(self) -> None:
+        """The frames so far were the CANopen boot, which happens before simulated time runs: the
+        cycles after it are stamped after it (by whole ticks), and load_pct() counts without it."""
+        self.boot_frames, self.boot_bits = self.frames, self.busy_bits
+        self.boot_wire_s = max(0.0, self._wire_t - self._cycle_t)
+        ticks = -(-self.boot_wire_s // self.tick_s) if self.tick_s > 0 else 0
+        self._offset += ticks * self.tick_s
+
     def cycle(self, t: float) -> None:
         """A new cycle starts at simulated time t (s)."""
+        t += self._offset
         if t > self._cycle_t + 1e-12:
             if self.frames and self._wire_t > t + 1e-12:
                 self.overrun_cycles += 1  # the last cycle's frames did not fit in it
@@ -68,8 +81,8 @@ class BusLog:
                 data=bytes(msg.data), is_rx=rx, channel=self.channel))
 
     def load_pct(self, seconds: float) -> float:
-        """Busy share of the wire over `seconds` of simulated time, percent."""
-        return 100.0 * self.busy_bits / (self.bitrate * seconds) if seconds > 0 else 0.0
+        """Busy share of the wire over `seconds` of simulated time, percent (the boot not counted)."""
+        return 100.0 * (self.busy_bits - self.boot_bits) / (self.bitrate * seconds) if seconds > 0 else 0.0
 
     def commit(self) -> Optional[pathlib.Path]:
         if self._writer is None or self._tmp is None or self.path is None:

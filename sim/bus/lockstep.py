@@ -29,7 +29,7 @@ import numpy as np
 
 from sim.bus.buslog import BusLog
 from sim.bus.nodes import BusNodes, SensorFrame
-from sim.bus.protocol import FC_HB, HB_PREOP, NODE_CTRL, FrameError, Protocol, sync_next
+from sim.bus.protocol import FC_HB, HB_PREOP, NMT_START, NODE_CTRL, FrameError, Protocol, sync_next
 
 ID_HB_CTRL = FC_HB + NODE_CTRL
 
@@ -95,8 +95,13 @@ class LockstepDriver:
     def __init__(self, bus: can.BusABC, proto: Protocol, plant: Plant, nodes: BusNodes, *,
                  log: Optional[BusLog] = None, tick_s: float = 0.02, retry_s: float = 0.4,
                  peer_timeout_s: float = 1.0, connect_timeout_s: float = 10.0,
-                 peer_alive: Optional[Callable[[], Optional[str]]] = None) -> None:
+                 peer_alive: Optional[Callable[[], Optional[str]]] = None, canopen_boot: bool = False) -> None:
+        """canopen_boot: the controller boots the drives as a CANopen master (cpgwalk-fw
+        --canopen-boot full/enable): connect() then serves its NMT and SDO requests until its NMT
+        start, before the first SYNC."""
         self.bus, self.proto, self.plant, self.nodes = bus, proto, plant, nodes
+        self.canopen_boot = canopen_boot
+        self.boot_frames = 0        # frames on the bus during the controller's CANopen boot
         self.log = log if log is not None else BusLog(None, tick_s=tick_s)
         self.tick_s = tick_s
         self.retry_s = retry_s
@@ -168,10 +173,54 @@ class LockstepDriver:
             break
         self._sensors = self.plant.sensors()
         self.nodes.set_setpoints(self._sensors.q)
-        for f in self.nodes.boot():
-            self._send(f)
+        boot = self.nodes.boot()
+        if self.canopen_boot:
+            self._serve_boot(end)   # the nodes' boot-ups answer the master's NMT reset
+        else:
+            for f in boot:
+                self._send(f)
         self._pending = list(self.nodes.state_frames(0, self._sensors))
         return state
+
+    def _serve_boot(self, end: float) -> None:
+        """The controller's CANopen boot (NMT reset, SDO configuration, CiA 402 enable): every
+        request is answered at once, in order; it ends with the controller's NMT start. Simulated
+        time does not run. Bounded by the connect timeout; a dead controller is reported."""
+        next_alive = time.monotonic() + 0.05
+        n0 = self.stats.frames_tx + self.stats.frames_rx
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                raise PeerLost(f"the controller's CANopen boot did not end (no NMT start) within "
+                               f"{self.connect_timeout_s:g} s; see its log")
+            if now >= next_alive:
+                self._alive_or_raise("during its CANopen boot")
+                next_alive = now + 0.05
+            m = self._recv(min(end, next_alive) - now)
+            if m is None:
+                continue
+            fid = m.arbitration_id
+            if fid == ID_HB_CTRL and len(m.data) == 1 and m.data[0] == HB_PREOP:
+                self.stats.preop_heartbeats += 1  # wall-clock paced: not logged
+                continue
+            self.stats.frames_rx += 1
+            self.log.frame(m, rx=True)
+            try:
+                d: Any = self.proto.decode(m)
+            except FrameError as exc:
+                self.stats.malformed += 1
+                d = exc
+            if not isinstance(d, FrameError) and d.kind == "sync":
+                self.stats.foreign += 1
+                raise BusConflict(f"another SYNC producer on the bus (SYNC {d.values['counter']} seen during the "
+                                  "controller's CANopen boot): is the controller running without --lockstep?")
+            for f in self.nodes.on_frame(m, d):
+                self._send(f)
+            if not isinstance(d, FrameError) and d.kind == "nmt" and d.values["command"] == NMT_START \
+                    and d.values["node"] == 0:
+                self.boot_frames = self.stats.frames_tx + self.stats.frames_rx - n0
+                self.log.boot_end()
+                return
 
     # ------------------------------------------------------------------ the cycle
     def tick(self, extra: Optional[ExtraFrames] = None) -> TickAnswer:

@@ -135,14 +135,16 @@ class ServoNode(Node):
     a master must configure and enable it (cpgwalk-fw's default boot, canopen's BaseNode402)."""
 
     def __init__(self, proto: Protocol, joint: Joint, *, follow_err_rad: float = 0.35, follow_err_cycles: int = 25,
-                 reached_rad: float = 0.01, limit_band_rad: float = 0.005, preconfigured: bool = True) -> None:
+                 reached_rad: float = 0.01, limit_band_rad: float = 0.005, preconfigured: bool = True,
+                 stored_csp: bool = False) -> None:
         super().__init__(proto, joint.node, joint.name)
         self.joint = joint
         self._state_msg = f"SERVO_STATE_{joint.name.upper()}"
         self.setpoint = 0.0
         self.preconfigured = preconfigured
+        self.stored_csp = stored_csp or preconfigured   # mode 8 kept in its non-volatile memory
         self.cia = Drive402(enabled=preconfigured)
-        self.mode = CSP_MODE if preconfigured else 0
+        self.mode = CSP_MODE if self.stored_csp else 0
         self.hold = False
         self._pending: tuple[int, float, int] | None = None   # (counter, target, control)
         self._timeout = False     # EMCY 0x8250 raised and not yet reset
@@ -155,6 +157,8 @@ class ServoNode(Node):
         self.error_code = 0
         self.sdo_requests = 0
         self.co = CoDevice(joint.node, self._od_read, self._od_write)
+        if self.stored_csp:
+            self.co.local.data_store.setdefault(0x6060, {})[0] = bytes([CSP_MODE])
         self._plans_changed()
 
     # ------------------------------------------------------------------ CiA 402 state
@@ -243,8 +247,10 @@ class ServoNode(Node):
             self._timeout = False
             self._follow_cycles = 0
             self.co.reset_application()
+            if self.stored_csp:
+                self.co.local.data_store.setdefault(0x6060, {})[0] = bytes([CSP_MODE])
             self.cia = Drive402(enabled=self.preconfigured)
-            self.mode = CSP_MODE if self.preconfigured else 0
+            self.mode = CSP_MODE if self.stored_csp else 0
         else:
             self.co.reset_communication()
         self.hb_ms = self.co.stored(0x1017)
@@ -471,7 +477,7 @@ class BusNodes:
     def set_setpoints(self, q: Sequence[float]) -> None:
         """Initial setpoints (the posture the drives hold before the first target)."""
         for s, v in zip(self.servos, q):
-            s.setpoint = float(v)
+            s.setpoint = s.q = float(v)   # the joint stands there (an enable starts from it)
 
     # ------------------------------------------------------------------ receive
     def on_frame(self, msg: can.Message, decoded: Decoded | FrameError | None = None) -> list[can.Message]:

@@ -62,9 +62,10 @@ def test_stand_keeps_the_robot_up_and_every_tick_is_complete(tmp_path: Path) -> 
     cmds = [m for m in frames if 0x201 <= m.arbitration_id <= 0x216]
     assert len(cmds) == 22 * 150
     assert all(db.decode_message(m.arbitration_id, m.data)["target"] == 0 for m in cmds)
-    # the drives answer every tick from tick 1 on (after NMT start): 22 states echoing 1..150
+    # the drives answer from the controller's NMT start on, which ends its CANopen boot before
+    # SYNC 1: the initial states echo 0, then every tick 1..150
     states = [db.decode_message(m.arbitration_id, m.data) for m in frames if m.arbitration_id == 0x18D]
-    assert [d["counter"] for d in states] == list(range(1, 151))
+    assert [d["counter"] for d in states] == list(range(0, 151))
     # all joints held at 0: the real server settles the torso centre at 0.3829 m (DESIGN.md)
     height = float(load_recording(tmp_path / "stand" / "run.npz").field("torso_pos")[-1, 2])
     assert abs(height - 0.3829) < 0.01, height
@@ -243,7 +244,8 @@ def test_a_controller_not_in_lockstep_is_a_clear_error(tmp_path: Path) -> None:
     two SYNC producers on one bus is refused with one line, not a confused run."""
     from hil.firmware import Firmware
     port = next(_ports)
-    fw = Firmware(["--bus", "udp", "--port", str(port), "--ticks", "500"], tmp_path / "fw.log")
+    # --canopen-boot none: it produces SYNC at once (its boot would wait for drives first)
+    fw = Firmware(["--bus", "udp", "--port", str(port), "--ticks", "500", "--canopen-boot", "none"], tmp_path / "fw.log")
     try:
         res = run_hil(RunConfig(bus="udp", port=port, out=tmp_path / "c", pictures=False, progress=False,
                                 scenario="stand", seconds=2.0, external_controller=True, **ROBUST))

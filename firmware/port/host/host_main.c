@@ -33,6 +33,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "co_master.h"
 #include "ctrl_app.h"
 #include "host_bus.h"
 #include "port.h"
@@ -50,6 +51,8 @@ static void on_signal(int sig) { g_stop = sig; }
 
 typedef struct {
     host_bus_t bus;
+    co_master_t *co;  /* the CANopen master (boot, heartbeat consumer, recoveries) */
+    uint32_t recovering; /* bit j: servo j's recovery runs */
     const char *nv_dir;
     int verbose;
     uint64_t tick_no; /* for log lines */
@@ -196,6 +199,8 @@ typedef struct {
     int verbose;
     const char *nv_dir;
     ctrl_config_t cfg;
+    co_config_t co;
+    long hb_consumer_ms;
 } opts_t;
 
 static void usage(FILE *to)
@@ -228,6 +233,16 @@ static void usage(FILE *to)
         "                           integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
         "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad,\n"
         "                           decimal numbers, e.g. 0.5,0.5,0.1 (default off)\n"
+        "  --canopen-boot full|enable|none   start-up of the drives (firmware/canopen/README.md): full =\n"
+        "                           NMT reset, boot-up wait, SDO configuration read back, CiA 402\n"
+        "                           enable, NMT start (default); enable = without the configuration\n"
+        "                           (drives that stored it); none = drives already enabled (a restart)\n"
+        "  --sdo-timeout-ms N       one SDO transfer, 1..10000 ms (default 100; 2 retries)\n"
+        "  --bootup-timeout-ms N    NMT reset -> all boot-ups, per try (default 1000; 3 more tries)\n"
+        "  --drive-heartbeat-ms N   heartbeat time written to each drive's 0x1017 (default 1000)\n"
+        "  --heartbeat-consumer-ms N  a drive heartbeat missing this long = drive lost: posture held,\n"
+        "                           EMCY 0x8130 (default 1.5 x --drive-heartbeat-ms)\n"
+        "  --no-drive-fault-hold    a drive's fault bit does not hold the posture (default: it does)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
         "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
@@ -394,7 +409,8 @@ static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned m
 static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
-           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING,
+           O_CO_BOOT, O_SDO_TMO, O_BOOT_TMO, O_DRIVE_HB, O_HB_CONS, O_NO_FAULT_HOLD };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -408,6 +424,11 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
         {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
         {"heading-reflex", required_argument, 0, O_HEADING},
+        {"canopen-boot", required_argument, 0, O_CO_BOOT}, {"sdo-timeout-ms", required_argument, 0, O_SDO_TMO},
+        {"bootup-timeout-ms", required_argument, 0, O_BOOT_TMO},
+        {"drive-heartbeat-ms", required_argument, 0, O_DRIVE_HB},
+        {"heartbeat-consumer-ms", required_argument, 0, O_HB_CONS},
+        {"no-drive-fault-hold", no_argument, 0, O_NO_FAULT_HOLD},
         {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     const char *rhythm = NULL;
     long v;
@@ -421,6 +442,8 @@ static int parse_opts(int argc, char **argv, opts_t *o)
     o->connect_timeout_ms = 10000;
     o->load_slot = -1;
     ctrl_default_config(&o->cfg);
+    co_default_config(&o->co);
+    o->cfg.drive_fault_hold = 1u;
     opterr = 0;
     while ((c = getopt_long(argc, argv, "vh", longs, NULL)) != -1) {
         switch (c) {
@@ -507,6 +530,35 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         case O_HEADING:
             if (parse_heading("--heading-reflex", optarg, &o->cfg.hdg) < 0) return -1;
             break;
+        case O_CO_BOOT:
+            if (strcmp(optarg, "full") == 0)
+                o->co.boot = CO_BOOT_FULL;
+            else if (strcmp(optarg, "enable") == 0)
+                o->co.boot = CO_BOOT_ENABLE;
+            else if (strcmp(optarg, "none") == 0)
+                o->co.boot = CO_BOOT_NONE;
+            else {
+                say("error", "option --canopen-boot: '%s' is not full, enable or none", optarg);
+                return -1;
+            }
+            break;
+        case O_SDO_TMO:
+            if (parse_long("--sdo-timeout-ms", optarg, 1, 10000, &v) < 0) return -1;
+            o->co.sdo_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_BOOT_TMO:
+            if (parse_long("--bootup-timeout-ms", optarg, 1, 60000, &v) < 0) return -1;
+            o->co.bootup_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_DRIVE_HB:
+            if (parse_long("--drive-heartbeat-ms", optarg, 1, 65535, &v) < 0) return -1;
+            o->co.heartbeat_ms = (uint16_t)v;
+            break;
+        case O_HB_CONS:
+            if (parse_long("--heartbeat-consumer-ms", optarg, 1, 600000, &v) < 0) return -1;
+            o->hb_consumer_ms = v;
+            break;
+        case O_NO_FAULT_HOLD: o->cfg.drive_fault_hold = 0u; break;
         case 'v': o->verbose = 1; break;
         case 'h': usage(stdout); exit(0);
         default:
@@ -540,6 +592,11 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         return -1;
     }
     o->cfg.produce_sync = (uint8_t)(o->lockstep ? 0u : 1u);
+    {   /* the heartbeat consumer counts ticks (deterministic in lockstep) */
+        long ms = o->hb_consumer_ms > 0 ? o->hb_consumer_ms : (long)o->co.heartbeat_ms * 3L / 2L;
+        long ticks = (ms * 1000L + (long)o->cfg.tick_us - 1L) / (long)o->cfg.tick_us;
+        o->co.hb_consumer_ticks = (uint16_t)(ticks < 1L ? 1L : ticks > 65535L ? 65535L : ticks);
+    }
     return 0;
 }
 
@@ -549,6 +606,48 @@ typedef struct {
     uint64_t overruns;
     int64_t max_late_ns;
 } run_stats_t;
+
+/* the CANopen master around a tick: its heartbeat consumer before (a lost drive holds this
+ * tick's posture), the recoveries a resume asked for after */
+static void before_tick(host_t *h, ctrl_t *c)
+{
+    uint8_t node = 0u;
+    while (co_tick(h->co, &node) == CO_EV_LOST)
+        ctrl_drive_event(c, node, PROTO_EMCY_HEARTBEAT);
+}
+
+static void after_tick(host_t *h, ctrl_t *c)
+{
+    unsigned j;
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        const uint32_t bit = 1u << j;
+        if ((c->recover_due & bit) && !(h->recovering & bit) && co_recover(h->co, (uint8_t)(j + 1u)) == CO_OK)
+            h->recovering |= bit;
+        if ((h->recovering & bit) && co_drive_ready(h->co, (uint8_t)(j + 1u))) {
+            h->recovering &= ~bit;
+            ctrl_drive_ok(c, (uint8_t)(j + 1u));
+        }
+    }
+}
+
+/* the master's one-line error, if its boot or a recovery failed; returns EXIT_PEER then */
+static int co_failed(host_t *h, const char *channel)
+{
+    char line[200];
+    if (co_result(h->co) == CO_OK)
+        return 0;
+    co_status(h->co, line, sizeof line);
+    say("error", "canopen boot on %s: %s", channel, line);
+    return EXIT_PEER;
+}
+
+static void boot_report(host_t *h)
+{
+    const co_master_t *m = h->co;
+    say("info", "canopen: boot done in %llu us (%lu SDO transfers, %lu frames sent, %lu received, %lu SDO timeouts)",
+        (unsigned long long)(m->t_done_us - m->t_start_us), (unsigned long)m->sdo_transfers,
+        (unsigned long)m->tx_frames, (unsigned long)m->rx_frames, (unsigned long)m->sdo_timeouts);
+}
 
 /* drain every pending frame; in lockstep tick on each new SYNC. Returns -1 on a bus error. */
 static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t *rs, int64_t *last_sync)
@@ -561,14 +660,22 @@ static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t
             say("error", "bus receive failed: %s", strerror(errno));
             return -1;
         }
+        if (co_on_frame(h->co, &f))
+            continue; /* SDO answers, boot-ups during the boot: the master's */
         ev = ctrl_on_frame(c, &f, &counter);
         if (!lockstep)
             continue;
+        if ((ev == CTRL_RX_SYNC || ev == CTRL_RX_SYNC_DUP) && !co_boot_done(h->co)) {
+            say("warn", "SYNC %u before the CANopen boot is done: ignored", (unsigned)counter);
+            continue;
+        }
         if (ev == CTRL_RX_SYNC) {
             h->tick_no = (uint64_t)rs->ticks + 1u;
+            before_tick(h, c);
             if (ctrl_tick(c, counter) < 0)
                 say("error", "tick %ld failed", rs->ticks + 1);
             rs->ticks++;
+            after_tick(h, c);
             *last_sync = now_ns();
             if (max_ticks > 0 && rs->ticks >= max_ticks)
                 return 1;
@@ -598,11 +705,14 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t t0 = now_ns();
     int64_t last_sync = 0, next_hb = t0 + PREOP_HB_NS;
-    int r;
+    int r, reported = 0;
     while (!g_stop) {
         int64_t until = c->started ? last_sync + o->peer_timeout_ms * 1000000LL
                                    : (next_hb < t0 + o->connect_timeout_ms * 1000000LL
                                           ? next_hb : t0 + o->connect_timeout_ms * 1000000LL);
+        uint64_t co_at = co_next_deadline_us(h->co);
+        if (co_at != UINT64_MAX && (int64_t)co_at * 1000LL < until)
+            until = (int64_t)co_at * 1000LL;
         if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
             say("error", "poll failed: %s", strerror(errno));
             return EXIT_BUS;
@@ -614,6 +724,13 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
             return 0;
         if (g_stop)
             break;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        if (!reported && co_boot_done(h->co)) {
+            reported = 1;
+            boot_report(h);
+        }
         if (!c->started) {
             int64_t now = now_ns();
             if (now - t0 >= o->connect_timeout_ms * 1000000LL) {
@@ -637,8 +754,25 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t tick = (int64_t)o->cfg.tick_us * 1000LL;
-    int64_t deadline = now_ns() + tick, last_sync = 0;
+    int64_t deadline, last_sync = 0;
     struct timespec ts;
+    while (!g_stop && !co_boot_done(h->co)) { /* the CANopen boot: bounded by its timeouts */
+        uint64_t co_at = co_next_deadline_us(h->co);
+        int64_t until = co_at == UINT64_MAX ? now_ns() + 100000000LL : (int64_t)co_at * 1000LL;
+        if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
+            say("error", "poll failed: %s", strerror(errno));
+            return EXIT_BUS;
+        }
+        if (drain(h, c, 0, 0, rs, &last_sync) < 0)
+            return EXIT_BUS;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+    }
+    if (g_stop)
+        return 0;
+    boot_report(h);
+    deadline = now_ns() + tick;
     while (!g_stop) {
         /* take frames until the deadline, then sleep to it exactly (absolute, no drift) */
         while (!g_stop && now_ns() < deadline) {
@@ -655,9 +789,14 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
         }
         h->tick_no = (uint64_t)rs->ticks + 1u;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        before_tick(h, c);
         if (ctrl_tick(c, ctrl_next_counter(c)) < 0)
             say("error", "tick %ld failed", rs->ticks + 1);
         rs->ticks++;
+        after_tick(h, c);
         {
             int64_t late = now_ns() - deadline;
             if (late > rs->max_late_ns)
@@ -677,7 +816,9 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 int main(int argc, char **argv)
 {
     static ctrl_t ctrl; /* static storage, as on the target: no heap */
+    static co_master_t co;
     static host_t host;
+    co_node_table_t nodes;
     opts_t o;
     port_t port;
     run_stats_t rs;
@@ -697,6 +838,12 @@ int main(int argc, char **argv)
     port.nv_write = port_nv_write;
     port.nv_read = port_nv_read;
 
+    co_default_nodes(&nodes);
+    if (co_init(&co, &o.co, &nodes, &port) != CO_OK) {
+        say("error", "CANopen master configuration refused: check --sdo-timeout-ms/--bootup-timeout-ms");
+        return EXIT_USAGE;
+    }
+    host.co = &co;
     rc = ctrl_init(&ctrl, &o.cfg, &port);
     if (rc != CTRL_OK) {
         say("error", "controller configuration refused (code %d): check --joints/--tick-ms/--layout", rc);
@@ -728,6 +875,7 @@ int main(int argc, char **argv)
         o.channel, o.bus_kind == HOST_BUS_UDP ? " (loopback, TTL 0)" : "",
         (unsigned)(o.cfg.tick_us / 1000u), (unsigned)o.cfg.n_joints, (unsigned)o.cfg.watchdog_ticks);
     ctrl_boot(&ctrl);
+    (void)co_start(&co); /* NMT reset communication (or, --canopen-boot none, NMT start) */
     memset(&rs, 0, sizeof rs);
     status = o.lockstep ? run_lockstep(&host, &ctrl, &o, &rs) : run_realtime(&host, &ctrl, &o, &rs);
     if (g_stop)
