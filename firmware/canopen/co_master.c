@@ -497,14 +497,17 @@ int co_on_frame(co_master_t *m, const proto_frame_t *f)
     if (slot < 0)
         return 0;
     i = (unsigned)slot;
-    m->rx_frames++;
     if (fc == PROTO_FC_SDO_TX) {
+        if (f->len != 8u)
+            return 0; /* not an SDO frame: the application counts it as malformed */
+        m->rx_frames++;
         if (m->phase == CO_PH_DRIVES || (m->phase == CO_PH_RUN && m->drive[i].busy))
             on_sdo(m, i, f);
         return 1; /* SDO answers are the master's alone */
     }
-    if (f->len != 1u)
-        return 0;
+    if (f->len != 1u || f->data[0] > 127u)
+        return 0; /* malformed heartbeat: the application counts it */
+    m->rx_frames++;
     if (m->phase == CO_PH_BOOTUP) {
         if (f->data[0] == PROTO_HB_BOOTUP && !m->drive[i].booted) {
             m->drive[i].booted = 1u;
@@ -603,6 +606,10 @@ int co_tick(co_master_t *m, uint8_t *node)
         if (d->lost || d->busy)
             continue;
         /* a boot-up (the drive reset) or a heartbeat other than operational, or none */
+        /* armed at NMT start for the drives this master booted; for drives it found running
+         * (CO_BOOT_NONE) by their first heartbeat, as CiA 301's consumer */
+        if (m->cfg.boot == CO_BOOT_NONE && d->hb_state == HB_NONE)
+            continue;
         if (d->hb_age > m->cfg.hb_consumer_ticks || (d->hb_state != HB_NONE && d->hb_state != PROTO_HB_OPERATIONAL)) {
             d->lost = 1u;
             *node = m->table.node[i].node_id;

@@ -23,6 +23,10 @@ def fresh_port() -> int:
 class FwProc:
     def __init__(self, args: list[str], binary: str | os.PathLike | None = None) -> None:
         self._err = tempfile.TemporaryFile(mode="w+")
+        # the peers of these tests play the drives as already enabled (the CANopen boot is
+        # tested against real CANopen stacks in tests/canopen): no boot unless a test asks
+        if "--canopen-boot" not in args:
+            args = [*args, "--canopen-boot", "none"]
         self.args = [str(binary or FW_BIN), *args]
         self.proc = subprocess.Popen(self.args, stdout=subprocess.DEVNULL, stderr=self._err, text=True)
         self.pid = self.proc.pid
