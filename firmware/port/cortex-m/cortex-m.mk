@@ -27,9 +27,11 @@ CM_ROOT := $(abspath $(CM_FW)/..)
 CM_CORE := $(CM_FW)/core
 CM_PROTO := $(CM_FW)/proto
 CM_APP  := $(CM_FW)/app
+CM_CO   := $(CM_FW)/canopen
 include $(CM_CORE)/sources.mk
 include $(CM_PROTO)/sources.mk
 include $(CM_APP)/sources.mk
+include $(CM_CO)/sources.mk
 
 ifeq ($(TARGET),cortex-m4f)
   # -mfpu=fpv4-sp-d16: the M4F FPU is single precision only, so double is soft-float here too.
@@ -98,8 +100,9 @@ CM_DOUBLE_OBJS := $(CM_OUT)/obj/bench/double_runner.o $(CM_OUT)/obj/bench/cpg_do
 # The controller firmware: core + protocol + application + the board port (board/).
 CM_PROTO_OBJS := $(patsubst %.c,$(CM_OUT)/obj/proto/%.o,$(PROTO_SRCS))
 CM_APP_OBJS   := $(patsubst %.c,$(CM_OUT)/obj/app/%.o,$(APP_SRCS))
+CM_CO_OBJS    := $(patsubst %.c,$(CM_OUT)/obj/canopen/%.o,$(CO_SRCS))
 CM_BOARD_OBJS := $(patsubst $(CM_DIR)/board/%.c,$(CM_OUT)/obj/board/%.o,$(wildcard $(CM_DIR)/board/*.c))
-CM_APP_INC    := -I$(CM_PROTO) -I$(CM_APP) -I$(CM_FW)/port -I$(CM_DIR)/board
+CM_APP_INC    := -I$(CM_PROTO) -I$(CM_APP) -I$(CM_CO) -I$(CM_FW)/port -I$(CM_DIR)/board
 CM_ELFS := $(CM_OUT)/controller.elf $(CM_OUT)/controller_qemu.elf $(CM_OUT)/app_6j.elf $(CM_OUT)/selftest.elf \
            $(CM_OUT)/hdg_bench.elf $(foreach n,$(CM_JOINTS),$(CM_OUT)/golden_$(n)j.elf $(CM_OUT)/double_$(n)j.elf)
 CM_HOST_GOLDEN := $(foreach n,$(CM_JOINTS),$(CM_HOSTOUT)/golden_$(n)j $(CM_HOSTOUT)/double_$(n)j) \
@@ -138,12 +141,17 @@ $(CM_OUT)/obj/app/%.o: $(CM_APP)/%.c $(addprefix $(CM_APP)/,$(APP_HDRS)) $(addpr
 	@mkdir -p $(@D)
 	$(CM_CC) $(CM_CFLAGS) -mgeneral-regs-only $(CM_INC) $(CM_APP_INC) -c $< -o $@
 
+$(CM_OUT)/obj/canopen/%.o: $(CM_CO)/%.c $(addprefix $(CM_CO)/,$(CO_HDRS)) $(addprefix $(CM_PROTO)/,$(PROTO_HDRS)) \
+                           $(CM_FW)/port/port.h
+	@mkdir -p $(@D)
+	$(CM_CC) $(CM_CFLAGS) -mgeneral-regs-only $(CM_INC) $(CM_APP_INC) -c $< -o $@
+
 $(CM_OUT)/obj/board/%.o: $(CM_DIR)/board/%.c $(wildcard $(CM_DIR)/board/*.h $(CM_DIR)/*.h) $(CM_FW)/port/port.h \
                          $(addprefix $(CM_APP)/,$(APP_HDRS)) $(addprefix $(CM_CORE)/,$(CORE_HDRS))
 	@mkdir -p $(@D)
 	$(CM_CC) $(CM_CFLAGS) -mgeneral-regs-only -DCM_CORE_HZ=$(CM_CORE_HZ)u $(CM_INC) $(CM_APP_INC) -c $< -o $@
 
-$(CM_OUT)/controller.elf: $(CM_CORE_OBJS) $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_BOARD_OBJS) $(CM_BASE_OBJS) \
+$(CM_OUT)/controller.elf: $(CM_CORE_OBJS) $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_CO_OBJS) $(CM_BOARD_OBJS) $(CM_BASE_OBJS) \
                           $(CM_OUT)/obj/port/cm_runtime.o $(CM_LD) $(CM_DIR)/ld/cortex-m-sections.ld
 	$(cm_link)
 
@@ -153,7 +161,7 @@ $(CM_OUT)/obj/selftest/controller_qemu.o: $(CM_DIR)/selftest/controller_qemu.c $
 	@mkdir -p $(@D)
 	$(CM_CC) $(CM_CFLAGS) $(CM_INC) $(CM_APP_INC) -I$(CM_DIR)/golden -c $< -o $@
 
-$(CM_OUT)/controller_qemu.elf: $(CM_CORE_OBJS) $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_BOARD_QEMU_OBJS) \
+$(CM_OUT)/controller_qemu.elf: $(CM_CORE_OBJS) $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_CO_OBJS) $(CM_BOARD_QEMU_OBJS) \
                                $(CM_OUT)/obj/selftest/controller_qemu.o $(CM_OUT)/obj/golden/golden_trace.o $(CM_RT_OBJS) \
                                $(CM_LD) $(CM_DIR)/ld/cortex-m-sections.ld
 	$(cm_link)
@@ -316,7 +324,7 @@ cm-print-config:
             $(foreach n,$(CM_JOINTS),$(CM_VECOUT)/vectors_$(n)j.c $(CM_VECOUT)/expected_$(n)j.c \
               $(CM_OUT)/obj/vectors/vectors_$(n)j.o $(CM_OUT)/obj/vectors/expected_$(n)j.o) \
             $(CM_CORE_OBJS) $(CM_RT_OBJS) $(CM_GOLDEN_OBJS) $(CM_DOUBLE_OBJS) $(CM_OUT)/obj/bench/hdg_runner.o \
-            $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_BOARD_OBJS) \
+            $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_CO_OBJS) $(CM_BOARD_OBJS) \
             $(CM_VECOUT)/app_frames_6j.c $(CM_VECOUT)/expected_app_6j.c $(CM_OUT)/obj/golden/app_runner.o \
             $(CM_OUT)/obj/golden/app_golden.o $(CM_OUT)/obj/vectors/app_frames_6j.o $(CM_OUT)/obj/vectors/expected_app_6j.o \
             $(CM_OUT)/obj/selftest/selftest.o $(CM_OUT)/obj/selftest/spin.o $(CM_OUT)/obj/selftest/controller_qemu.o
