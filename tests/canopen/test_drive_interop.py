@@ -162,3 +162,45 @@ def test_fault_is_reported_and_reset(rig) -> None:
     node.reset_from_fault()                           # fault reset (0x80), then the enable sequence again
     assert node.state == "OPERATION ENABLED" and not sv.fault
     assert sv.cia.transitions >= 4                    # FAULT -> SWITCH ON DISABLED -> ... -> OPERATION ENABLED
+
+
+def test_the_drive_pdos_follow_their_mapping_objects(rig) -> None:
+    """A master maps the standard objects (statusword, position actual) into the spare TPDO2 and
+    moves RPDO1 to controlword + target position (CiA 402's own objects, 32-bit), as it would
+    for any CiA 402 drive: the drive then sends and takes exactly those."""
+    drives, net, node = rig
+    node.nmt.send_command(0x82)
+    node.nmt.wait_for_bootup(2.0)
+    node.sdo[0x6060].raw = 8
+    node.tpdo.read()
+    node.rpdo.read()
+    t2 = node.tpdo[2]
+    t2.clear()
+    t2.add_variable(0x6041)
+    t2.add_variable(0x6064)
+    t2.cob_id = 0x280 + NODE
+    t2.trans_type = 1
+    t2.enabled = True
+    t2.save()
+    r1 = node.rpdo[1]
+    r1.clear()
+    r1.add_variable(0x6040)
+    r1.add_variable(0x607A)
+    r1.cob_id = 0x200 + NODE
+    r1.trans_type = 1
+    r1.enabled = True
+    r1.save()
+    node.nmt.state = "OPERATIONAL"
+    sv = drives.nodes.servos[NODE - 1]
+    for cw in (0x06, 0x07, 0x0F):            # the enable sequence through the RPDO's controlword
+        r1["Controlword"].raw = cw
+        r1["Target position"].raw = node.sdo[0x6064].raw
+        r1.transmit()
+        sync_until(net, lambda: False, 2)
+    assert sv.enabled, sv.cia.state
+    target = node.sdo[0x6064].raw - 2500
+    r1["Target position"].raw = target
+    r1.transmit()
+    sync_until(net, lambda: abs(t2["Position actual value"].raw - target) < 50)
+    assert abs(t2["Position actual value"].raw - target) < 50
+    assert t2["Statusword"].raw & 0x6F == 0x27
