@@ -39,10 +39,12 @@
 const uint32_t co_rpdo1_map[CO_RPDO1_ENTRIES] = {0x20010010u, 0x20020008u, 0x20030008u};
 const uint32_t co_tpdo1_map[CO_TPDO1_ENTRIES] = {0x21010010u, 0x21020010u, 0x21030010u, 0x21040008u,
                                                  0x21050008u};
+const uint32_t co_rpdo1_std_map[CO_STD_ENTRIES] = {0x60400010u, 0x607A0020u}; /* controlword, target */
+const uint32_t co_tpdo1_std_map[CO_STD_ENTRIES] = {0x60410010u, 0x60640020u}; /* statusword, position */
 
 /* one step of a drive's bring-up script */
 enum { OP_READ, OP_EXPECT, OP_WRITE, OP_POLL, OP_DONE };
-enum { V_NONE, V_CONST, V_HB, V_RPDO_OFF, V_RPDO, V_TPDO_OFF, V_TPDO, V_RMAP, V_TMAP };
+enum { V_NONE, V_CONST, V_HB, V_RPDO_OFF, V_RPDO, V_TPDO_OFF, V_TPDO, V_RMAP, V_TMAP, V_RCOUNT, V_TCOUNT };
 typedef struct {
     uint8_t op;
     uint16_t index;
@@ -67,7 +69,7 @@ static const co_step_t co_script[] = {
     /* 8 */ {OP_WRITE, 0x1600u, 1u, 4u, V_RMAP, 0u},
     /* 9 */ {OP_WRITE, 0x1600u, 2u, 4u, V_RMAP, 1u},
     /* 10 */ {OP_WRITE, 0x1600u, 3u, 4u, V_RMAP, 2u},
-    /* 11 */ {OP_WRITE, 0x1600u, 0u, 1u, V_CONST, CO_RPDO1_ENTRIES},
+    /* 11 */ {OP_WRITE, 0x1600u, 0u, 1u, V_RCOUNT, 0u},
     /* 12 */ {OP_WRITE, 0x1400u, 2u, 1u, V_CONST, 1u}, /* synchronous, every SYNC */
     /* 13 */ {OP_WRITE, 0x1400u, 1u, 4u, V_RPDO, 0u},
     /* 14 */ {OP_WRITE, 0x1800u, 1u, 4u, V_TPDO_OFF, 0u},
@@ -77,16 +79,16 @@ static const co_step_t co_script[] = {
     /* 18 */ {OP_WRITE, 0x1A00u, 3u, 4u, V_TMAP, 2u},
     /* 19 */ {OP_WRITE, 0x1A00u, 4u, 4u, V_TMAP, 3u},
     /* 20 */ {OP_WRITE, 0x1A00u, 5u, 4u, V_TMAP, 4u},
-    /* 21 */ {OP_WRITE, 0x1A00u, 0u, 1u, V_CONST, CO_TPDO1_ENTRIES},
+    /* 21 */ {OP_WRITE, 0x1A00u, 0u, 1u, V_TCOUNT, 0u},
     /* 22 */ {OP_WRITE, 0x1800u, 2u, 1u, V_CONST, 1u},
     /* 23 */ {OP_WRITE, 0x1800u, 1u, 4u, V_TPDO, 0u},
-    /* 24 */ {OP_EXPECT, 0x1600u, 0u, 0u, V_CONST, CO_RPDO1_ENTRIES},
+    /* 24 */ {OP_EXPECT, 0x1600u, 0u, 0u, V_RCOUNT, 0u},
     /* 25 */ {OP_EXPECT, 0x1600u, 1u, 0u, V_RMAP, 0u},
     /* 26 */ {OP_EXPECT, 0x1600u, 2u, 0u, V_RMAP, 1u},
     /* 27 */ {OP_EXPECT, 0x1600u, 3u, 0u, V_RMAP, 2u},
     /* 28 */ {OP_EXPECT, 0x1400u, 1u, 0u, V_RPDO, 0u},
     /* 29 */ {OP_EXPECT, 0x1400u, 2u, 0u, V_CONST, 1u},
-    /* 30 */ {OP_EXPECT, 0x1A00u, 0u, 0u, V_CONST, CO_TPDO1_ENTRIES},
+    /* 30 */ {OP_EXPECT, 0x1A00u, 0u, 0u, V_TCOUNT, 0u},
     /* 31 */ {OP_EXPECT, 0x1A00u, 1u, 0u, V_TMAP, 0u},
     /* 32 */ {OP_EXPECT, 0x1A00u, 2u, 0u, V_TMAP, 1u},
     /* 33 */ {OP_EXPECT, 0x1A00u, 3u, 0u, V_TMAP, 2u},
@@ -131,6 +133,8 @@ void co_default_nodes(co_node_table_t *t)
         t->node[j].node_id = (uint8_t)(PROTO_NODE_SERVO_FIRST + j);
         t->node[j].kind = CO_NODE_DRIVE;
         t->node[j].joint = (uint8_t)j;
+        t->node[j].profile = CO_PDO_COMPACT;
+        t->node[j].pos_per_e4_q16 = 65536;   /* position unit 1e-4 rad (our drives' EDS) */
     }
     t->node[j].node_id = PROTO_NODE_IMU;
     t->node[j + 1u].node_id = PROTO_NODE_FOOT_R;
@@ -160,6 +164,9 @@ int co_init(co_master_t *m, const co_config_t *cfg, const co_node_table_t *t, co
             return CO_E_CONFIG;
         if (n->kind == CO_NODE_DRIVE && (n->joint >= PROTO_N_SERVOS || n->node_id != n->joint + 1u))
             return CO_E_CONFIG; /* the bus's PDO ids name the joint by node = joint + 1 (proto.h) */
+        if (n->kind == CO_NODE_DRIVE && (n->profile > CO_PDO_STANDARD || n->pos_per_e4_q16 < 1 ||
+                                         n->pos_per_e4_q16 > (1 << 30)))
+            return CO_E_CONFIG;
         for (k = 0u; k < i; k++)
             if (t->node[k].node_id == n->node_id)
                 return CO_E_CONFIG;
@@ -221,16 +228,34 @@ static uint32_t get32(const uint8_t *d)
     return (uint32_t)d[0] | ((uint32_t)d[1] << 8) | ((uint32_t)d[2] << 16) | ((uint32_t)d[3] << 24);
 }
 
+static int is_std(const co_master_t *m, uint8_t node)
+{
+    unsigned i;
+    for (i = 0u; i < m->table.n_nodes; i++)
+        if (m->table.node[i].node_id == node)
+            return m->table.node[i].profile == CO_PDO_STANDARD;
+    return 0;
+}
+
+/* the mapping entries of a node's profile */
+static unsigned n_entries(const co_master_t *m, uint8_t node, int rx)
+{
+    return is_std(m, node) ? CO_STD_ENTRIES : rx ? CO_RPDO1_ENTRIES : CO_TPDO1_ENTRIES;
+}
+
 static uint32_t step_value(const co_master_t *m, const co_step_t *s, uint8_t node)
 {
+    const int std = is_std(m, node);
     switch (s->vkind) {
+    case V_RCOUNT: return n_entries(m, node, 1);
+    case V_TCOUNT: return n_entries(m, node, 0);
     case V_HB: return m->cfg.heartbeat_ms;
     case V_RPDO_OFF: return 0x80000000u | (PROTO_FC_RPDO1 + node);
     case V_RPDO: return PROTO_FC_RPDO1 + node;
     case V_TPDO_OFF: return 0x80000000u | (PROTO_FC_TPDO1 + node);
     case V_TPDO: return PROTO_FC_TPDO1 + node;
-    case V_RMAP: return co_rpdo1_map[s->v];
-    case V_TMAP: return co_tpdo1_map[s->v];
+    case V_RMAP: return std ? co_rpdo1_std_map[s->v] : co_rpdo1_map[s->v];
+    case V_TMAP: return std ? co_tpdo1_std_map[s->v] : co_tpdo1_map[s->v];
     default: return s->v;
     }
 }
@@ -254,6 +279,9 @@ static void step_start(co_master_t *m, unsigned i)
     if (d->step >= N_STEPS)
         d->step = (uint8_t)(N_STEPS - 1u);
     s = &co_script[d->step];
+    /* a mapping entry beyond this profile's count: nothing to write or read */
+    while ((s->vkind == V_RMAP && s->v >= n_entries(m, node, 1)) || (s->vkind == V_TMAP && s->v >= n_entries(m, node, 0)))
+        s = &co_script[++d->step];
     if (s->op == OP_DONE) {
         d->done = 1u;
         d->busy = 0u;
@@ -653,6 +681,88 @@ int co_drive_ready(const co_master_t *m, uint8_t node)
 {
     int slot = m == 0 ? -1 : node_slot(m, node);
     return slot >= 0 && m->drive[slot].done && !m->drive[slot].busy;
+}
+
+/* ---- the standard profile on the wire: the application speaks the DBC's compact frames ---- */
+static int std_slot(const co_master_t *m, uint32_t id, uint32_t fc)
+{
+    int slot;
+    if (m == 0 || (id & 0x780u) != fc || m->phase != CO_PH_RUN)
+        return -1;
+    slot = node_slot(m, id & 0x7Fu);
+    if (slot < 0 || m->table.node[slot].kind != CO_NODE_DRIVE || m->table.node[slot].profile != CO_PDO_STANDARD)
+        return -1;
+    return slot;
+}
+
+int co_pdo_to_wire(const co_master_t *m, const proto_frame_t *in, proto_frame_t *out)
+{
+    int slot;
+    int32_t e4;
+    int64_t pos;
+    uint16_t cw;
+    if (in == 0 || out == 0 || in->len != 4u || in->flags != 0u)
+        return 0;
+    slot = std_slot(m, in->id, PROTO_FC_RPDO1);
+    if (slot < 0)
+        return 0;
+    /* SERVO_CMD: target s16 1e-4 rad, control bits enable/hold/fault_reset, counter */
+    e4 = (int32_t)(int16_t)(uint16_t)((unsigned)in->data[0] | ((unsigned)in->data[1] << 8));
+    cw = (in->data[2] & PROTO_SERVO_CTL_ENABLE) ? CW_ENABLE : CW_SWITCH_ON;
+    if (in->data[2] & PROTO_SERVO_CTL_HOLD)
+        cw = (uint16_t)(cw | 0x0100u); /* halt */
+    if (in->data[2] & PROTO_SERVO_CTL_FAULT_RESET)
+        cw = (uint16_t)(cw | CW_FAULT_RESET);
+    pos = ((int64_t)e4 * m->table.node[slot].pos_per_e4_q16 + ((int64_t)1 << 15)) >> 16;
+    memset(out, 0, sizeof *out);
+    out->id = in->id;
+    out->len = 6u;
+    out->data[0] = (uint8_t)(cw & 0xFFu);
+    out->data[1] = (uint8_t)(cw >> 8);
+    put32(&out->data[2], (uint32_t)(int32_t)pos);
+    return 1;
+}
+
+int co_pdo_from_wire(const co_master_t *m, const proto_frame_t *in, uint8_t counter, proto_frame_t *out)
+{
+    int slot;
+    uint16_t sw;
+    int32_t pos;
+    int64_t e4;
+    uint8_t bits = 0u;
+    if (in == 0 || out == 0 || in->len != 6u || in->flags != 0u)
+        return 0;
+    slot = std_slot(m, in->id, PROTO_FC_TPDO1);
+    if (slot < 0)
+        return 0;
+    sw = (uint16_t)(in->data[0] | (in->data[1] << 8));
+    pos = (int32_t)get32(&in->data[2]);
+    /* position units -> 1e-4 rad, to nearest: one integer division per frame (no floating point) */
+    {
+        const int64_t num = (int64_t)pos * 65536, f = m->table.node[slot].pos_per_e4_q16;
+        e4 = (num >= 0 ? num + f / 2 : num - f / 2) / f;
+    }
+    if (e4 > 32767)
+        e4 = 32767;
+    if (e4 < -32767)
+        e4 = -32767;
+    if ((sw & SW_MASK) == SW_ENABLED)
+        bits |= PROTO_SERVO_ENABLED;
+    if (sw & SW_FAULT)
+        bits |= PROTO_SERVO_FAULT;
+    if (sw & 0x0400u)
+        bits |= PROTO_SERVO_TARGET_REACHED;
+    if (sw & 0x0800u)
+        bits |= PROTO_SERVO_LIMIT_ACTIVE;
+    memset(out, 0, sizeof *out);
+    out->id = in->id;
+    out->len = 8u;
+    out->data[0] = (uint8_t)((uint16_t)(int16_t)e4 & 0xFFu);
+    out->data[1] = (uint8_t)((uint16_t)(int16_t)e4 >> 8);
+    /* velocity and effort are not in the standard mapping: 0 (SDO-readable: 0x606C, 0x6077) */
+    out->data[6] = bits;
+    out->data[7] = counter; /* no SYNC echo on the wire: the SYNC it answers is the last one sent */
+    return 1;
 }
 
 /* ---- co_status: one line without stdio ---- */

@@ -72,11 +72,24 @@ extern "C" {
 #define CO_TPDO1_ENTRIES 5u
 extern const uint32_t co_rpdo1_map[CO_RPDO1_ENTRIES];
 extern const uint32_t co_tpdo1_map[CO_TPDO1_ENTRIES];
+/* the standard profile: CiA 402's own objects, for drives that cannot map ours
+ * (firmware/proto/README.md, "PDO design"): RPDO1 = 0x6040 controlword + 0x607A target position
+ * (6 bytes), TPDO1 = 0x6041 statusword + 0x6064 position actual (6 bytes) */
+#define CO_STD_ENTRIES 2u
+extern const uint32_t co_rpdo1_std_map[CO_STD_ENTRIES];
+extern const uint32_t co_tpdo1_std_map[CO_STD_ENTRIES];
+
+#define CO_PDO_COMPACT 0u  /* the DBC's SERVO_CMD/SERVO_STATE (manufacturer objects, SYNC echo) */
+#define CO_PDO_STANDARD 1u /* CiA 402 objects; translated by co_pdo_to_wire / co_pdo_from_wire */
 
 typedef struct {
     uint8_t node_id; /* 1..127 */
     uint8_t kind;    /* CO_NODE_DRIVE / CO_NODE_SENSOR */
     uint8_t joint;   /* canonical joint index of a drive (proto.h), 0xFF for sensors */
+    uint8_t profile; /* CO_PDO_COMPACT / CO_PDO_STANDARD (drives) */
+    int32_t pos_per_e4_q16; /* standard profile: the drive's position units per 1e-4 rad, Q15.16
+                               (65536: units of 1e-4 rad; an encoder of 16384 counts per turn:
+                               16384 / (2 pi) / 1e4 * 65536 = 17089), 1..2^30 */
 } co_node_t;
 
 /* The node list (node id <-> joint). co_default_nodes() fills it from the one place the
@@ -159,6 +172,14 @@ int co_recover(co_master_t *m, uint8_t node);
 int co_busy(const co_master_t *m);
 /* 1 when drive `node` went through the enable sequence (boot or recovery) and nothing is pending. */
 int co_drive_ready(const co_master_t *m, uint8_t node);
+/* The standard profile on the wire (after the boot, for drives with CO_PDO_STANDARD): the
+ * application's compact SERVO_CMD (0x200+n, 4 bytes) becomes controlword + target position
+ * (6 bytes), and a drive's statusword + position actual (0x180+n, 6 bytes) becomes a compact
+ * SERVO_STATE (position, status bits from the statusword, velocity and effort 0) stamped with
+ * `counter`, the last SYNC counter the controller sent (the SYNC it answers: the controller is
+ * the SYNC producer). Both return 1 and fill *out when they translated, 0 to pass `in` as it is. */
+int co_pdo_to_wire(const co_master_t *m, const proto_frame_t *in, proto_frame_t *out);
+int co_pdo_from_wire(const co_master_t *m, const proto_frame_t *in, uint8_t counter, proto_frame_t *out);
 /* A one-line text of the error (or "ok"), into buf. */
 void co_status(const co_master_t *m, char *buf, unsigned n);
 

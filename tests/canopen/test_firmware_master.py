@@ -43,6 +43,8 @@ class Drive:
         self.abort_on = abort_on
         self.targets: list[int] = []
         self.sync_seen = 0
+        self.std = False
+        self.on_sync: Optional[Callable[[int], None]] = None
         self.node.add_read_callback(self._read)
         self.node.add_write_callback(self._write)
         net.add_node(self.node)
@@ -72,17 +74,25 @@ class Drive:
         elif cmd == 0x01:            # started: the PDOs as the mapping objects now say
             self.node.tpdo.read()
             self.node.rpdo.read()
-            self.node.rpdo[1].add_callback(lambda m: self.targets.append(int(m["target"].raw)))
+            self.std = [v.index for v in self.node.rpdo[1]] == [0x6040, 0x607A]
+            name = "Target position" if self.std else "target"
+            self.node.rpdo[1].add_callback(lambda m: self.targets.append(int(m[name].raw)))
 
     def _sync(self, can_id: int, data: bytearray, ts: float) -> None:
         self.sync_seen += 1
         if self.node.nmt.state != "OPERATIONAL" or not self.node.tpdo[1].enabled:
             return
         t = self.node.tpdo[1]
-        t["position"].raw = self.targets[-1] if self.targets else 0
-        t["enabled_fault_target_reached_limit_active"].raw = int(self.cia.enabled) | int(self.cia.faulted) << 1
-        t["counter"].raw = data[0] if data else 0
+        if self.std:   # CiA 402's own objects: statusword, position actual (the drive's units)
+            t["Statusword"].raw = self.cia.statusword()
+            t["Position actual value"].raw = self.targets[-1] if self.targets else 0
+        else:
+            t["position"].raw = self.targets[-1] if self.targets else 0
+            t["enabled_fault_target_reached_limit_active"].raw = int(self.cia.enabled) | int(self.cia.faulted) << 1
+            t["counter"].raw = data[0] if data else 0
         t.transmit()
+        if self.on_sync is not None:
+            self.on_sync(data[0] if data else 0)
 
 
 class Rig:
@@ -268,3 +278,33 @@ def test_a_drive_whose_heartbeat_stops_is_lost_hold_and_emcy(fw_bin, rig_factory
     finally:
         fw.stop()
     assert "drive lost (heartbeat)" in fw.stderr
+
+
+def test_standard_profile_drives_take_controlword_and_target_in_their_units(fw_bin, rig_factory) -> None:
+    """--standard-pdo all: the master maps CiA 402's own objects (what a commercial drive offers),
+    the canopen library's PDO maps decode the controller's RPDO as controlword + target position in
+    the drive's units, and the drives' statusword + position actual keep the watchdog quiet."""
+    rig, port = rig_factory()
+    teach = {"rlj3": 5000, "rlj4": -1000}             # 1e-4 rad: the learning CPG passes it through
+
+    def teacher(counter: int) -> None:
+        # CTRL_TEACH banks 4 (rlj3 rlj4 rlj5) and 6 (llj3 llj4 llj5), echoing the SYNC they answer
+        rig.net.send_message(0x320, bytes([4, counter]) + struct.pack("<hhh", teach["rlj3"], teach["rlj4"], 0))
+        rig.net.send_message(0x320, bytes([6, counter]) + struct.pack("<hhh", 0, 0, 0))
+
+    rig.drives[1].on_sync = teacher
+    fw = run_fw(port, "--ticks", "40", "--standard-pdo", "all", "--position-units-per-rad", "2608", "--learn")
+    try:
+        rc = fw.wait(30.0)
+    finally:
+        fw.stop()
+    assert rc == 0, fw.stderr
+    for n, d in rig.drives.items():
+        node = d.node
+        assert d.std and [node.sdo[0x1A00][i].raw for i in (1, 2)] == [0x60410010, 0x60640020], n
+        assert node.rpdo[1]["Controlword"].raw == 0x000F        # enable operation, every cycle
+    # 0.5 rad at 2608 units/rad = 1304 units; -0.1 rad = -261 (to nearest)
+    assert rig.drives[13].targets[-1] == 1304 and rig.drives[14].targets[-1] == -261
+    summ = fw.summary()
+    assert summ["watchdog_trips"] == 0 and summ["malformed"] == 0, fw.stderr
+    assert not _ctrl_emcy(rig)                        # no watchdog, no drive fault, no refusal

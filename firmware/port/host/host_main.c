@@ -94,6 +94,9 @@ static uint64_t port_now_us(void *user)
 static int port_can_tx(void *user, const proto_frame_t *f)
 {
     host_t *h = (host_t *)user;
+    proto_frame_t w;
+    if (h->co != NULL && co_pdo_to_wire(h->co, f, &w))
+        f = &w; /* a drive on the standard profile: controlword + target position */
     if (host_bus_send(&h->bus, f) == 0)
         return PORT_OK;
     if (h->tx_fail_logged++ < 5u)
@@ -201,6 +204,8 @@ typedef struct {
     ctrl_config_t cfg;
     co_config_t co;
     long hb_consumer_ms;
+    uint32_t std_mask;       /* bit j: servo j on the standard PDO profile */
+    long units_per_rad;      /* their position units per rad */
 } opts_t;
 
 static void usage(FILE *to)
@@ -243,6 +248,11 @@ static void usage(FILE *to)
         "  --heartbeat-consumer-ms N  a drive heartbeat missing this long = drive lost: posture held,\n"
         "                           EMCY 0x8130 (default 1.5 x --drive-heartbeat-ms)\n"
         "  --no-drive-fault-hold    a drive's fault bit does not hold the posture (default: it does)\n"
+        "  --standard-pdo all|none|LIST  drives mapped with CiA 402's own objects (controlword +\n"
+        "                           target position, statusword + position actual) instead of the\n"
+        "                           DBC's compact PDOs: commercial drives (real time only; default none)\n"
+        "  --position-units-per-rad N   their position units per rad, integer (default 10000: 1e-4 rad;\n"
+        "                           a 16384-count encoder on the joint: 2608)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
         "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
@@ -410,7 +420,7 @@ static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
            O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING,
-           O_CO_BOOT, O_SDO_TMO, O_BOOT_TMO, O_DRIVE_HB, O_HB_CONS, O_NO_FAULT_HOLD };
+           O_CO_BOOT, O_SDO_TMO, O_BOOT_TMO, O_DRIVE_HB, O_HB_CONS, O_NO_FAULT_HOLD, O_STD_PDO, O_UNITS };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -429,6 +439,8 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"drive-heartbeat-ms", required_argument, 0, O_DRIVE_HB},
         {"heartbeat-consumer-ms", required_argument, 0, O_HB_CONS},
         {"no-drive-fault-hold", no_argument, 0, O_NO_FAULT_HOLD},
+        {"standard-pdo", required_argument, 0, O_STD_PDO},
+        {"position-units-per-rad", required_argument, 0, O_UNITS},
         {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     const char *rhythm = NULL;
     long v;
@@ -441,6 +453,7 @@ static int parse_opts(int argc, char **argv, opts_t *o)
     o->peer_timeout_ms = 1000;
     o->connect_timeout_ms = 10000;
     o->load_slot = -1;
+    o->units_per_rad = 10000;
     ctrl_default_config(&o->cfg);
     co_default_config(&o->co);
     o->cfg.drive_fault_hold = 1u;
@@ -559,6 +572,24 @@ static int parse_opts(int argc, char **argv, opts_t *o)
             o->hb_consumer_ms = v;
             break;
         case O_NO_FAULT_HOLD: o->cfg.drive_fault_hold = 0u; break;
+        case O_STD_PDO:
+            if (strcmp(optarg, "all") == 0)
+                o->std_mask = (1u << PROTO_N_SERVOS) - 1u;
+            else if (strcmp(optarg, "none") == 0)
+                o->std_mask = 0u;
+            else {
+                int k;
+                n = parse_joints("--standard-pdo", optarg, list, PROTO_N_SERVOS);
+                if (n < 0) return -1;
+                o->std_mask = 0u;
+                for (k = 0; k < n; k++)
+                    o->std_mask |= 1u << list[k];
+            }
+            break;
+        case O_UNITS:
+            if (parse_long("--position-units-per-rad", optarg, 1, 100000000, &v) < 0) return -1;
+            o->units_per_rad = v;
+            break;
         case 'v': o->verbose = 1; break;
         case 'h': usage(stdout); exit(0);
         default:
@@ -592,6 +623,10 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         return -1;
     }
     o->cfg.produce_sync = (uint8_t)(o->lockstep ? 0u : 1u);
+    if (o->std_mask != 0u && o->lockstep) {
+        say("error", "option --standard-pdo: real time only (lockstep needs the compact PDOs' SYNC echo)");
+        return -1;
+    }
     {   /* the heartbeat consumer counts ticks (deterministic in lockstep) */
         long ms = o->hb_consumer_ms > 0 ? o->hb_consumer_ms : (long)o->co.heartbeat_ms * 3L / 2L;
         long ticks = (ms * 1000L + (long)o->cfg.tick_us - 1L) / (long)o->cfg.tick_us;
@@ -659,6 +694,11 @@ static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t
         if (r < 0) {
             say("error", "bus receive failed: %s", strerror(errno));
             return -1;
+        }
+        {
+            proto_frame_t g;
+            if (co_pdo_from_wire(h->co, &f, c->counter, &g))
+                f = g; /* a standard-profile drive's state, as the application reads it */
         }
         if (co_on_frame(h->co, &f))
             continue; /* SDO answers, boot-ups during the boot: the master's */
@@ -839,6 +879,16 @@ int main(int argc, char **argv)
     port.nv_read = port_nv_read;
 
     co_default_nodes(&nodes);
+    {
+        unsigned j;
+        /* units per 1e-4 rad in Q16: N / 10000 * 65536, to nearest */
+        const int64_t q16 = ((int64_t)o.units_per_rad * 65536 + 5000) / 10000;
+        for (j = 0u; j < PROTO_N_SERVOS; j++)
+            if ((o.std_mask >> j) & 1u) {
+                nodes.node[j].profile = CO_PDO_STANDARD;
+                nodes.node[j].pos_per_e4_q16 = (int32_t)(q16 < 1 ? 1 : q16 > (1 << 30) ? (1 << 30) : q16);
+            }
+    }
     if (co_init(&co, &o.co, &nodes, &port) != CO_OK) {
         say("error", "CANopen master configuration refused: check --sdo-timeout-ms/--bootup-timeout-ms");
         return EXIT_USAGE;
