@@ -84,6 +84,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime", action="store_true",
                    help="real time instead of lockstep: cpgwalk-fw produces SYNC on its own 20 ms clock and the "
                         "simulated drives answer each SYNC (not repeatable run to run)")
+    r.add_argument("--canopen-boot", choices=("full", "enable", "none"), default="full",
+                   help="the controller's CANopen start-up of the drives (cpgwalk-fw --canopen-boot; the simulated "
+                        "drives power up to match): full = configure and enable them (default), enable = they kept "
+                        "their configuration, none = already enabled")
     r.add_argument("--external-controller", action="store_true",
                    help="do not start cpgwalk-fw: talk to a controller already on the bus (started by hand, "
                         "or a board on a real CAN bus); it must run --lockstep unless --realtime")
@@ -152,7 +156,7 @@ def main(argv: list[str] | None = None) -> int:
                     retry_s=a.retry, peer_timeout_s=a.peer_timeout, connect_timeout_s=a.connect_timeout,
                     fw_binary=a.firmware, fw_args=tuple(a.fw_arg), pictures=not a.no_pictures, gif=a.gif,
                     kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
-                    external_controller=a.external_controller,
+                    external_controller=a.external_controller, canopen_boot=a.canopen_boot,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
                     sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
                     server_timeout_s=a.server_timeout, extra=extra)

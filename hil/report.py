@@ -99,6 +99,9 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
     L.append(f"hil: bus load {s['bus_load_pct_measured']:.1f} % of 1 Mbit/s measured on the log (worst-case stuffing)"
              + (f"; {dbc:.1f} % from the DBC ({s.get('teach_banks', 0)} teacher banks)" if dbc is not None else "")
              + (f"; {s['bus_overrun_cycles']} cycles overran the tick" if s['bus_overrun_cycles'] else ""))
+    if s.get("boot_frames"):
+        L.append(f"hil: CANopen boot ({s.get('canopen_boot')}): {s['boot_frames']} frames before SYNC 1, "
+                 f"{s['boot_wire_ms']:.0f} ms on a 1 Mbit/s wire")
     if s.get("pose") == "estimated":
         L.append(f"hil: server {s.get('server')}: {s.get('server_mode')} mode, {s.get('server_messages')} messages, "
                  f"{s.get('server_dropped')} dropped, {s.get('server_time_gaps')} lost cycles, "

@@ -107,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{sum(r.frames_per_s for r in rows) * args.tick_ms / 1000.0:.1f} frames and {per_tick:.0f} bits per tick, "
           f"{total / 1e3:.1f} kbit/s = {pct:.1f} % of {args.bitrate / 1e6:g} Mbit/s")
     print(f"sporadic (not counted): {', '.join(sorted(sporadic))}" if args.verbose else
-          f"sporadic frames not counted: {len(sporadic)} (NMT, EMCY, CTRL_CMD)")
+          f"sporadic frames not counted: {len(sporadic)} (NMT, EMCY, CTRL_CMD, SDO: the CANopen boot, firmware/canopen/README.md)")
     return 0 if pct <= 70.0 else 1
 
 

@@ -20,9 +20,11 @@ CANopen behaviour modelled (CiA 301 / CiA 402):
   counter is late (counted, not used). An RPDO of the wrong length gives EMCY 0x8210, an
   out-of-range target EMCY 0x8200 (both: frame dropped).
 - Following error (CiA 402 0x8611): position more than `follow_err_rad` from the setpoint for
-  `follow_err_cycles` cycles sets the fault bit and sends EMCY once; the drive keeps controlling
-  (fault reaction "continue", so a tripped robot is not dropped limp); fault reset clears it when
-  the error is back inside the window.
+  `follow_err_cycles` cycles puts the drive in FAULT and sends EMCY once; it holds its setpoint
+  (a brake: a tripped robot is not dropped limp); fault reset, when the error is back inside the
+  window, goes to SWITCH ON DISABLED (CiA 402), and a master enables it again.
+- Each drive is a CANopen device (sim/bus/codrive.py: object dictionary from the EDS, the canopen
+  library's SDO server) with the CiA 402 state machine (sim/bus/cia402.py); see ServoNode.
 - Status bits: enabled, fault, target_reached (|q - setpoint| < `reached_rad`), limit_active
   (angle within `limit_band_rad` of a joint stop).
 """
