@@ -260,13 +260,12 @@ static uint32_t step_value(const co_master_t *m, const co_step_t *s, uint8_t nod
     }
 }
 
-static void sdo_send(co_master_t *m, co_drive_t *d, uint8_t node)
+static void sdo_send(co_master_t *m, co_drive_t *d)
 {
     d->busy = 1u;
     d->tries++;
     d->deadline_us = now(m) + m->cfg.sdo_timeout_us;
     send(m, &d->req);
-    (void)node;
 }
 
 /* the request of drive i's current step (or DONE) */
@@ -304,7 +303,7 @@ static void step_start(co_master_t *m, unsigned i)
     d->tries = 0u;
     d->seg_toggle = 0u;
     m->sdo_transfers++;
-    sdo_send(m, d, node);
+    sdo_send(m, d);
 }
 
 static void step_next(co_master_t *m, unsigned i, uint8_t next)
@@ -378,7 +377,7 @@ static void step_answered(co_master_t *m, unsigned i, uint32_t value)
             }
             d->tries = 0u;
             d->req.data[0] = SDO_CCS_UPLOAD;
-            sdo_send(m, d, node); /* read the statusword again */
+            sdo_send(m, d); /* read the statusword again */
             return;
         }
         break;
@@ -431,7 +430,7 @@ static void on_sdo(co_master_t *m, unsigned i, const proto_frame_t *f)
         d->req.data[0] = (uint8_t)(SDO_CCS_UPLOAD_SEG | d->seg_toggle);
         memset(&d->req.data[1], 0, 7u);
         d->tries = 0u;
-        sdo_send(m, d, node);
+        sdo_send(m, d);
         return;
     }
     if (index != s->index || b[3] != s->sub) {
@@ -469,7 +468,7 @@ static void on_sdo(co_master_t *m, unsigned i, const proto_frame_t *f)
     d->req.data[0] = SDO_CCS_UPLOAD_SEG;
     memset(&d->req.data[1], 0, 7u);
     d->tries = 0u;
-    sdo_send(m, d, node);
+    sdo_send(m, d);
 }
 
 static void start_drives(co_master_t *m)
@@ -598,7 +597,7 @@ void co_poll(co_master_t *m)
             fail(m, CO_E_TIMEOUT, m->table.node[i].node_id, co_script[d->step].index, co_script[d->step].sub, 0u);
             return;
         }
-        sdo_send(m, d, m->table.node[i].node_id);
+        sdo_send(m, d);
     }
 }
 

@@ -259,6 +259,19 @@ def test_a_drive_in_fault_holds_the_posture_with_emcy(fw_bin, rig_factory) -> No
         assert wait_for(lambda: (0xFF20, 14) in _ctrl_emcy(rig), 2.0), fw.stderr
         assert time.monotonic() - t0 < 0.5                # within a few 20 ms ticks
         assert wait_for(lambda: _held(rig), 1.0)
+        # fault reset only on command: resume is refused (stale) and starts the recovery over SDO
+        echo = lambda: rig.ids(0x080)[-1].data[0]
+        rig.net.send_message(0x220, bytes([6, 0, echo()]))
+        assert wait_for(lambda: (0xFF03, 6) in _ctrl_emcy(rig), 2.0), fw.stderr
+        assert wait_for(lambda: rig.drives[14].cia.enabled, 2.0)       # fault reset + enable sequence
+        cws = [struct.unpack("<H", bytes(m.data[4:6]))[0] for m in rig.ids(0x60E)
+               if bytes(m.data[1:3]) == b"\x40\x60" and m.data[0] & 0xE0 == 0x20]
+        assert cws[-4:] == [0x80, 0x06, 0x07, 0x0F]
+        assert _held(rig)                                              # still held until resume
+        assert wait_for(lambda: "drive recovered" in fw.stderr, 2.0)   # the master saw OPERATION ENABLED
+        rig.net.send_message(0x220, bytes([6, 0, echo()]))
+        assert wait_for(lambda: not _held(rig), 2.0), (_ctrl_emcy(rig), fw.stderr)
+        assert (0x0000, 0) in _ctrl_emcy(rig)                          # error reset
     finally:
         fw.stop()
     assert "drive in fault" in fw.stderr
