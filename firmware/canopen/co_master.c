@@ -434,11 +434,17 @@ static void on_sdo(co_master_t *m, unsigned i, const proto_frame_t *f)
         return;
     }
     if (index != s->index || b[3] != s->sub) {
-        fail(m, CO_E_PROTOCOL, node, index, b[3], cmd);
+        /* not this request's multiplexer: a late answer to a request sent again after a timeout
+         * (the drive answered both), matched by multiplexer as CiA 301 clients do: ignored */
+        m->sdo_stale++;
         return;
     }
     if (s->op == OP_WRITE) {
         if (cmd != SDO_SCS_DOWNLOAD) {
+            if ((cmd & 0xE0u) == SDO_SCS_UPLOAD) {
+                m->sdo_stale++; /* a late answer to the read of the same object before */
+                return;
+            }
             fail(m, CO_E_PROTOCOL, node, index, b[3], cmd);
             return;
         }
@@ -446,6 +452,10 @@ static void on_sdo(co_master_t *m, unsigned i, const proto_frame_t *f)
         return;
     }
     if ((cmd & 0xE0u) != SDO_SCS_UPLOAD) {
+        if (cmd == SDO_SCS_DOWNLOAD) {
+            m->sdo_stale++; /* a late answer to the write of the same object before */
+            return;
+        }
         fail(m, CO_E_PROTOCOL, node, index, b[3], cmd);
         return;
     }

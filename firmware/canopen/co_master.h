@@ -144,6 +144,7 @@ typedef struct {
     uint64_t boot_deadline_us;
     uint64_t t_start_us, t_done_us;
     uint32_t tx_frames, rx_frames, sdo_transfers, sdo_timeouts;
+    uint32_t sdo_stale;     /* late answers to requests sent again, ignored */
     co_drive_t drive[CO_MAX_NODES];
 } co_master_t;
 

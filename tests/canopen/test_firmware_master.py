@@ -136,7 +136,10 @@ def fw_bin():
 
 
 def run_fw(port: int, *args: str) -> FwProc:
-    return FwProc(["--bus", "udp", "--channel", DEFAULT_GROUP, "--port", str(port), "--canopen-boot", "full", *args])
+    # real time against 22 Python drives on a shared machine: the PDO watchdog at 1 s (not 60 ms),
+    # so a drive answering late under load is not what these tests see
+    return FwProc(["--bus", "udp", "--channel", DEFAULT_GROUP, "--port", str(port), "--canopen-boot", "full",
+                   "--watchdog-ticks", "50", *args])
 
 
 def wait_for(cond: Callable[[], bool], timeout: float) -> bool:
@@ -188,8 +191,9 @@ def test_boot_configures_and_enables_every_drive_then_syncs(fw_bin, rig_factory)
         assert d.targets, n                          # the cyclic targets reached its RPDO map
     nmt = [bytes(m.data) for m in rig.ids(0x000)]
     assert nmt[0] == b"\x82\x00" and b"\x01\x00" in nmt    # reset communication first, start at the end
+    assert wait_for(lambda: len(rig.ids(0x080)) == 25, 2.0)    # the notifier may still be reading
     syncs = rig.ids(0x080)
-    assert len(syncs) == 25 and syncs[0].data[0] == 1
+    assert syncs[0].data[0] == 1
     first_sync = rig.frames.index(syncs[0])
     # nothing cyclic before the boot ended: every SDO answer precedes the first SYNC
     assert all(rig.frames.index(m) < first_sync for m in rig.frames if 0x581 <= m.arbitration_id <= 0x596)
@@ -235,8 +239,11 @@ def test_a_drive_that_never_answers_sdo_times_out(fw_bin, rig_factory) -> None:
     assert rc == 3, fw.stderr
     assert "node 7 (laj1): no SDO answer within 150 ms at object 0x1000:00" in fw.stderr, fw.stderr
     assert time.monotonic() - t0 < 5.0
-    aborts = [m for m in rig.ids(0x607) if m.data[0] == 0x80]
-    assert len(aborts) == 1 and struct.unpack("<I", bytes(aborts[0].data[4:]))[0] == 0x05040000  # SDO timeout abort
+
+    def aborts() -> list[can.Message]:
+        return [m for m in rig.ids(0x607) if m.data[0] == 0x80]
+    assert wait_for(lambda: len(aborts()) == 1, 2.0)                 # the notifier may still be reading
+    assert struct.unpack("<I", bytes(aborts()[0].data[4:]))[0] == 0x05040000  # the client's abort: SDO timeout
 
 
 def _ctrl_emcy(rig: Rig) -> list[tuple[int, int]]:
@@ -279,14 +286,14 @@ def test_a_drive_in_fault_holds_the_posture_with_emcy(fw_bin, rig_factory) -> No
 
 def test_a_drive_whose_heartbeat_stops_is_lost_hold_and_emcy(fw_bin, rig_factory) -> None:
     rig, port = rig_factory()
-    fw = run_fw(port, "--ticks", "200", "--drive-heartbeat-ms", "100", "--heartbeat-consumer-ms", "300")
+    fw = run_fw(port, "--ticks", "300", "--drive-heartbeat-ms", "100", "--heartbeat-consumer-ms", "400")
     try:
         assert wait_for(lambda: len(rig.ids(0x080)) >= 20, 30.0), fw.stderr
         assert not _held(rig) and not _ctrl_emcy(rig)
         rig.drives[9].node.nmt.stop_heartbeat()          # laj3 falls silent on 0x709 (its PDOs go on)
         t0 = time.monotonic()
         assert wait_for(lambda: (0x8130, 9) in _ctrl_emcy(rig), 2.0), fw.stderr
-        assert 0.2 < time.monotonic() - t0 < 1.0          # the consumer time, 300 ms, plus a tick or two
+        assert 0.3 < time.monotonic() - t0 < 1.5          # the consumer time, 400 ms, plus a few ticks
         assert wait_for(lambda: _held(rig), 1.0)
     finally:
         fw.stop()

@@ -679,9 +679,10 @@ static int co_failed(host_t *h, const char *channel)
 static void boot_report(host_t *h)
 {
     const co_master_t *m = h->co;
-    say("info", "canopen: boot done in %llu us (%lu SDO transfers, %lu frames sent, %lu received, %lu SDO timeouts)",
+    say("info", "canopen: boot done in %llu us (%lu SDO transfers, %lu frames sent, %lu received, %lu SDO timeouts, %lu late answers)",
         (unsigned long long)(m->t_done_us - m->t_start_us), (unsigned long)m->sdo_transfers,
-        (unsigned long)m->tx_frames, (unsigned long)m->rx_frames, (unsigned long)m->sdo_timeouts);
+        (unsigned long)m->tx_frames, (unsigned long)m->rx_frames, (unsigned long)m->sdo_timeouts,
+        (unsigned long)m->sdo_stale);
 }
 
 /* drain every pending frame; in lockstep tick on each new SYNC. Returns -1 on a bus error. */
