@@ -31,6 +31,7 @@ CANopen behaviour modelled (CiA 301 / CiA 402):
 from __future__ import annotations
 
 import enum
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Protocol as TypingProtocol, Sequence
 
@@ -39,7 +40,7 @@ import numpy as np
 
 from canopen.sdo import SdoAbortedError
 
-from sim.bus.cia402 import CW_HALT, Drive402
+from sim.bus.cia402 import CW_HALT, Drive402, State
 from sim.bus.codrive import ABORT_VALUE_RANGE, CoDevice, PdoPlan
 from sim.bus.protocol import (EMCY_FOLLOWING, EMCY_NO_ERROR, EMCY_PDO_LENGTH, EMCY_PROTOCOL, EMCY_REG_COMM,
                               EMCY_REG_GENERIC, EMCY_REG_PROFILE, EMCY_RPDO_TIMEOUT, FC_HB, FC_RPDO1, FC_SDO_RX, FC_TPDO1,
@@ -158,6 +159,9 @@ class ServoNode(Node):
         self.q = self.dq = self.effort_nm = 0.0       # the joint as last seen (SDO reads)
         self.error_code = 0
         self.sdo_requests = 0
+        sig = {s.name: s for s in proto.by_name[self._state_msg].signals}
+        self._tx_scales = (sig["position"].scale, sig["velocity"].scale, sig["effort"].scale)
+        self._tx_id = proto.by_name[self._state_msg].frame_id
         self.co = CoDevice(joint.node, self._od_read, self._od_write)
         if self.stored_csp:
             self.co.local.data_store.setdefault(0x6060, {})[0] = bytes([CSP_MODE])
@@ -374,13 +378,19 @@ class ServoNode(Node):
         return sat(self.q * 1e4), sat(self.dq * 1e3), sat(self.effort_nm * 1e3), bits, self.last_counter
 
     def state_frame(self, counter: int, q: float, dq: float, effort: float) -> can.Message:
+        """TPDO1. Under the DBC's mapping it is packed directly (the hot path: struct, not
+        cantools), rounded and saturated as Protocol.encode(saturate=True) does, byte for byte."""
         self.q, self.dq, self.effort_nm = q, dq, effort
         if not self._tx_default:
             return self._state_frame_mapped(counter)
-        return self.proto.encode(self._state_msg, {
-            "position": q, "velocity": dq, "effort": effort, "enabled": int(self.enabled and self.operational),
-            "fault": int(self.fault), "target_reached": int(abs(q - self.setpoint) < self.reached_rad),
-            "limit_active": int(self._at_limit(q)), "counter": counter}, saturate=True)
+        sp, sv, se = self._tx_scales
+        j = self.joint
+        bits = ((1 if self.cia.state is _OP_ENABLED and self.mode == CSP_MODE and self.state == NmtState.OPERATIONAL else 0)
+                | (2 if self.cia.state is _FAULT else 0)
+                | (4 if abs(q - self.setpoint) < self.reached_rad else 0)
+                | (8 if (q <= j.lo + self.limit_band_rad or q >= j.hi - self.limit_band_rad) else 0))
+        return can.Message(arbitration_id=self._tx_id, is_extended_id=False, dlc=8,
+                           data=_TX_STRUCT.pack(_sat16(q / sp), _sat16(dq / sv), _sat16(effort / se), bits, counter))
 
     def state_frames_extra(self) -> list[can.Message]:
         """TPDO2 (spare, disabled by default) when a master has mapped and enabled it."""
@@ -404,6 +414,16 @@ class ServoNode(Node):
             return []
         code = EMCY_PDO_LENGTH if err.reason == "length" else EMCY_PROTOCOL
         return [self.emcy(code, EMCY_REG_GENERIC | EMCY_REG_COMM, self.node_id)]
+
+
+_TX_STRUCT = struct.Struct("<hhhBB")   # the DBC's SERVO_STATE: position, velocity, effort, bits, echo
+_OP_ENABLED, _FAULT = State.OPERATION_ENABLED, State.FAULT
+
+
+def _sat16(raw: float) -> int:
+    """A raw DBC value rounded as cantools does, saturated into [-32767, 32767] (the DBC's range)."""
+    r = round(raw)
+    return -32767 if r < -32767 else 32767 if r > 32767 else r
 
 
 # the DBC's layout of RPDO1/TPDO1 as mapping entries (sim/bus/eds.py numbers them)
