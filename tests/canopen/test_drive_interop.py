@@ -145,6 +145,14 @@ def test_basenode402_to_operation_enabled_and_pdo_targets_move_the_joint(rig) ->
     node.rpdo[1].transmit()
     sync_until(net, lambda: False, 5)
     assert abs(node.tpdo[1]["position"].raw - target) < 60    # did not move back
+    # heartbeat and EMCY as canopen's consumers see them
+    node.sdo[0x1017].raw = 100                  # 100 ms: every 5th SYNC of simulated 20 ms ticks
+    node.nmt.timestamp = None
+    sync_until(net, lambda: node.nmt.timestamp is not None, 20)
+    assert node.nmt.timestamp is not None and node.nmt.state == "OPERATIONAL"
+    net.send_message(0x200 + NODE, b"\x01")     # an RPDO of the wrong length
+    err = node.emcy.wait(0x8210, timeout=2.0)   # "PDO not processed due to length error"
+    assert err is not None and err.register & 0x11 == 0x11
 
 
 def test_fault_is_reported_and_reset(rig) -> None:
