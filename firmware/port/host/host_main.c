@@ -16,7 +16,11 @@
  * wall time into the controller: the same SYNC stream gives the same frames.
  *
  * Logs go to stderr, one line each. SIGINT/SIGTERM end the run cleanly (status 0) with a summary.
- * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost, 4 bus error.
+ * Before either loop the CANopen master (firmware/canopen) boots the drives: NMT reset, boot-ups,
+ * SDO configuration, CiA 402 enable, NMT start (--canopen-boot); in lockstep the simulator serves
+ * it before SYNC 1. A failed boot is one error line and exit status 3.
+ *
+ * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost (or the boot failed), 4 bus error.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -255,7 +259,7 @@ static void usage(FILE *to)
         "                           a 16384-count encoder on the joint: 2608)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
-        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
+        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep) or CANopen boot failed, 4 bus error.\n",
         HOST_BUS_UDP_PORT);
 }
 
