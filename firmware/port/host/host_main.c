@@ -16,7 +16,11 @@
  * wall time into the controller: the same SYNC stream gives the same frames.
  *
  * Logs go to stderr, one line each. SIGINT/SIGTERM end the run cleanly (status 0) with a summary.
- * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost, 4 bus error.
+ * Before either loop the CANopen master (firmware/canopen) boots the drives: NMT reset, boot-ups,
+ * SDO configuration, CiA 402 enable, NMT start (--canopen-boot); in lockstep the simulator serves
+ * it before SYNC 1. A failed boot is one error line and exit status 3.
+ *
+ * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost (or the boot failed), 4 bus error.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -31,6 +35,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "co_master.h"
 #include "ctrl_app.h"
 #include "host_bus.h"
 #include "host_nv.h"
@@ -49,6 +54,8 @@ static void on_signal(int sig) { g_stop = sig; }
 
 typedef struct {
     host_bus_t bus;
+    co_master_t *co;  /* the CANopen master (boot, heartbeat consumer, recoveries) */
+    uint32_t recovering; /* bit j: servo j's recovery runs */
     const char *nv_dir;
     const ctrl_t *ctrl; /* a parameter file is checked against its CPG when read */
     int verbose;
@@ -91,6 +98,9 @@ static uint64_t port_now_us(void *user)
 static int port_can_tx(void *user, const proto_frame_t *f)
 {
     host_t *h = (host_t *)user;
+    proto_frame_t w;
+    if (h->co != NULL && co_pdo_to_wire(h->co, f, &w))
+        f = &w; /* a drive on the standard profile: controlword + target position */
     if (host_bus_send(&h->bus, f) == 0)
         return PORT_OK;
     if (h->tx_fail_logged++ < 5u)
@@ -187,6 +197,10 @@ typedef struct {
     int verbose;
     const char *nv_dir;
     ctrl_config_t cfg;
+    co_config_t co;
+    long hb_consumer_ms;
+    uint32_t std_mask;       /* bit j: servo j on the standard PDO profile */
+    long units_per_rad;      /* their position units per rad */
 } opts_t;
 
 static void usage(FILE *to)
@@ -219,9 +233,24 @@ static void usage(FILE *to)
         "                           integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
         "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad,\n"
         "                           decimal numbers, e.g. 0.5,0.5,0.1 (default off)\n"
+        "  --canopen-boot full|enable|none   start-up of the drives (firmware/canopen/README.md): full =\n"
+        "                           NMT reset, boot-up wait, SDO configuration read back, CiA 402\n"
+        "                           enable, NMT start (default); enable = without the configuration\n"
+        "                           (drives that stored it); none = drives already enabled (a restart)\n"
+        "  --sdo-timeout-ms N       one SDO transfer, 1..10000 ms (default 100; 2 retries)\n"
+        "  --bootup-timeout-ms N    NMT reset -> all boot-ups, per try (default 1000; 3 more tries)\n"
+        "  --drive-heartbeat-ms N   heartbeat time written to each drive's 0x1017 (default 1000)\n"
+        "  --heartbeat-consumer-ms N  a drive heartbeat missing this long = drive lost: posture held,\n"
+        "                           EMCY 0x8130 (default 1.5 x --drive-heartbeat-ms)\n"
+        "  --no-drive-fault-hold    a drive's fault bit does not hold the posture (default: it does)\n"
+        "  --standard-pdo all|none|LIST  drives mapped with CiA 402's own objects (controlword +\n"
+        "                           target position, statusword + position actual) instead of the\n"
+        "                           DBC's compact PDOs: commercial drives (real time only; default none)\n"
+        "  --position-units-per-rad N   their position units per rad, integer (default 10000: 1e-4 rad;\n"
+        "                           a 16384-count encoder on the joint: 2608)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
-        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
+        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep) or CANopen boot failed, 4 bus error.\n",
         HOST_BUS_UDP_PORT);
 }
 
@@ -385,7 +414,8 @@ static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned m
 static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
-           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING,
+           O_CO_BOOT, O_SDO_TMO, O_BOOT_TMO, O_DRIVE_HB, O_HB_CONS, O_NO_FAULT_HOLD, O_STD_PDO, O_UNITS };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -399,6 +429,13 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
         {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
         {"heading-reflex", required_argument, 0, O_HEADING},
+        {"canopen-boot", required_argument, 0, O_CO_BOOT}, {"sdo-timeout-ms", required_argument, 0, O_SDO_TMO},
+        {"bootup-timeout-ms", required_argument, 0, O_BOOT_TMO},
+        {"drive-heartbeat-ms", required_argument, 0, O_DRIVE_HB},
+        {"heartbeat-consumer-ms", required_argument, 0, O_HB_CONS},
+        {"no-drive-fault-hold", no_argument, 0, O_NO_FAULT_HOLD},
+        {"standard-pdo", required_argument, 0, O_STD_PDO},
+        {"position-units-per-rad", required_argument, 0, O_UNITS},
         {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     const char *rhythm = NULL;
     long v;
@@ -411,7 +448,10 @@ static int parse_opts(int argc, char **argv, opts_t *o)
     o->peer_timeout_ms = 1000;
     o->connect_timeout_ms = 10000;
     o->load_slot = -1;
+    o->units_per_rad = 10000;
     ctrl_default_config(&o->cfg);
+    co_default_config(&o->co);
+    o->cfg.drive_fault_hold = 1u;
     opterr = 0;
     while ((c = getopt_long(argc, argv, "vh", longs, NULL)) != -1) {
         switch (c) {
@@ -498,6 +538,53 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         case O_HEADING:
             if (parse_heading("--heading-reflex", optarg, &o->cfg.hdg) < 0) return -1;
             break;
+        case O_CO_BOOT:
+            if (strcmp(optarg, "full") == 0)
+                o->co.boot = CO_BOOT_FULL;
+            else if (strcmp(optarg, "enable") == 0)
+                o->co.boot = CO_BOOT_ENABLE;
+            else if (strcmp(optarg, "none") == 0)
+                o->co.boot = CO_BOOT_NONE;
+            else {
+                say("error", "option --canopen-boot: '%s' is not full, enable or none", optarg);
+                return -1;
+            }
+            break;
+        case O_SDO_TMO:
+            if (parse_long("--sdo-timeout-ms", optarg, 1, 10000, &v) < 0) return -1;
+            o->co.sdo_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_BOOT_TMO:
+            if (parse_long("--bootup-timeout-ms", optarg, 1, 60000, &v) < 0) return -1;
+            o->co.bootup_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_DRIVE_HB:
+            if (parse_long("--drive-heartbeat-ms", optarg, 1, 65535, &v) < 0) return -1;
+            o->co.heartbeat_ms = (uint16_t)v;
+            break;
+        case O_HB_CONS:
+            if (parse_long("--heartbeat-consumer-ms", optarg, 1, 600000, &v) < 0) return -1;
+            o->hb_consumer_ms = v;
+            break;
+        case O_NO_FAULT_HOLD: o->cfg.drive_fault_hold = 0u; break;
+        case O_STD_PDO:
+            if (strcmp(optarg, "all") == 0)
+                o->std_mask = (1u << PROTO_N_SERVOS) - 1u;
+            else if (strcmp(optarg, "none") == 0)
+                o->std_mask = 0u;
+            else {
+                int k;
+                n = parse_joints("--standard-pdo", optarg, list, PROTO_N_SERVOS);
+                if (n < 0) return -1;
+                o->std_mask = 0u;
+                for (k = 0; k < n; k++)
+                    o->std_mask |= 1u << list[k];
+            }
+            break;
+        case O_UNITS:
+            if (parse_long("--position-units-per-rad", optarg, 1, 100000000, &v) < 0) return -1;
+            o->units_per_rad = v;
+            break;
         case 'v': o->verbose = 1; break;
         case 'h': usage(stdout); exit(0);
         default:
@@ -531,6 +618,15 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         return -1;
     }
     o->cfg.produce_sync = (uint8_t)(o->lockstep ? 0u : 1u);
+    if (o->std_mask != 0u && o->lockstep) {
+        say("error", "option --standard-pdo: real time only (lockstep needs the compact PDOs' SYNC echo)");
+        return -1;
+    }
+    {   /* the heartbeat consumer counts ticks (deterministic in lockstep) */
+        long ms = o->hb_consumer_ms > 0 ? o->hb_consumer_ms : (long)o->co.heartbeat_ms * 3L / 2L;
+        long ticks = (ms * 1000L + (long)o->cfg.tick_us - 1L) / (long)o->cfg.tick_us;
+        o->co.hb_consumer_ticks = (uint16_t)(ticks < 1L ? 1L : ticks > 65535L ? 65535L : ticks);
+    }
     return 0;
 }
 
@@ -540,6 +636,49 @@ typedef struct {
     uint64_t overruns;
     int64_t max_late_ns;
 } run_stats_t;
+
+/* the CANopen master around a tick: its heartbeat consumer before (a lost drive holds this
+ * tick's posture), the recoveries a resume asked for after */
+static void before_tick(host_t *h, ctrl_t *c)
+{
+    uint8_t node = 0u;
+    while (co_tick(h->co, &node) == CO_EV_LOST)
+        ctrl_drive_event(c, node, PROTO_EMCY_HEARTBEAT);
+}
+
+static void after_tick(host_t *h, ctrl_t *c)
+{
+    unsigned j;
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        const uint32_t bit = 1u << j;
+        if ((c->recover_due & bit) && !(h->recovering & bit) && co_recover(h->co, (uint8_t)(j + 1u)) == CO_OK)
+            h->recovering |= bit;
+        if ((h->recovering & bit) && co_drive_ready(h->co, (uint8_t)(j + 1u))) {
+            h->recovering &= ~bit;
+            ctrl_drive_ok(c, (uint8_t)(j + 1u));
+        }
+    }
+}
+
+/* the master's one-line error, if its boot or a recovery failed; returns EXIT_PEER then */
+static int co_failed(host_t *h, const char *channel)
+{
+    char line[200];
+    if (co_result(h->co) == CO_OK)
+        return 0;
+    co_status(h->co, line, sizeof line);
+    say("error", "canopen boot on %s: %s", channel, line);
+    return EXIT_PEER;
+}
+
+static void boot_report(host_t *h)
+{
+    const co_master_t *m = h->co;
+    say("info", "canopen: boot done in %llu us (%lu SDO transfers, %lu frames sent, %lu received, %lu SDO timeouts, %lu late answers)",
+        (unsigned long long)(m->t_done_us - m->t_start_us), (unsigned long)m->sdo_transfers,
+        (unsigned long)m->tx_frames, (unsigned long)m->rx_frames, (unsigned long)m->sdo_timeouts,
+        (unsigned long)m->sdo_stale);
+}
 
 /* drain every pending frame; in lockstep tick on each new SYNC. Returns -1 on a bus error. */
 static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t *rs, int64_t *last_sync)
@@ -552,14 +691,27 @@ static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t
             say("error", "bus receive failed: %s", strerror(errno));
             return -1;
         }
+        {
+            proto_frame_t g;
+            if (co_pdo_from_wire(h->co, &f, c->counter, &g))
+                f = g; /* a standard-profile drive's state, as the application reads it */
+        }
+        if (co_on_frame(h->co, &f))
+            continue; /* SDO answers, boot-ups during the boot: the master's */
         ev = ctrl_on_frame(c, &f, &counter);
         if (!lockstep)
             continue;
+        if ((ev == CTRL_RX_SYNC || ev == CTRL_RX_SYNC_DUP) && !co_boot_done(h->co)) {
+            say("warn", "SYNC %u before the CANopen boot is done: ignored", (unsigned)counter);
+            continue;
+        }
         if (ev == CTRL_RX_SYNC) {
             h->tick_no = (uint64_t)rs->ticks + 1u;
+            before_tick(h, c);
             if (ctrl_tick(c, counter) < 0)
                 say("error", "tick %ld failed", rs->ticks + 1);
             rs->ticks++;
+            after_tick(h, c);
             *last_sync = now_ns();
             if (max_ticks > 0 && rs->ticks >= max_ticks)
                 return 1;
@@ -589,11 +741,14 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t t0 = now_ns();
     int64_t last_sync = 0, next_hb = t0 + PREOP_HB_NS;
-    int r;
+    int r, reported = 0;
     while (!g_stop) {
         int64_t until = c->started ? last_sync + o->peer_timeout_ms * 1000000LL
                                    : (next_hb < t0 + o->connect_timeout_ms * 1000000LL
                                           ? next_hb : t0 + o->connect_timeout_ms * 1000000LL);
+        uint64_t co_at = co_next_deadline_us(h->co);
+        if (co_at != UINT64_MAX && (int64_t)co_at * 1000LL < until)
+            until = (int64_t)co_at * 1000LL;
         if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
             say("error", "poll failed: %s", strerror(errno));
             return EXIT_BUS;
@@ -605,6 +760,13 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
             return 0;
         if (g_stop)
             break;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        if (!reported && co_boot_done(h->co)) {
+            reported = 1;
+            boot_report(h);
+        }
         if (!c->started) {
             int64_t now = now_ns();
             if (now - t0 >= o->connect_timeout_ms * 1000000LL) {
@@ -628,8 +790,25 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t tick = (int64_t)o->cfg.tick_us * 1000LL;
-    int64_t deadline = now_ns() + tick, last_sync = 0;
+    int64_t deadline, last_sync = 0;
     struct timespec ts;
+    while (!g_stop && !co_boot_done(h->co)) { /* the CANopen boot: bounded by its timeouts */
+        uint64_t co_at = co_next_deadline_us(h->co);
+        int64_t until = co_at == UINT64_MAX ? now_ns() + 100000000LL : (int64_t)co_at * 1000LL;
+        if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
+            say("error", "poll failed: %s", strerror(errno));
+            return EXIT_BUS;
+        }
+        if (drain(h, c, 0, 0, rs, &last_sync) < 0)
+            return EXIT_BUS;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+    }
+    if (g_stop)
+        return 0;
+    boot_report(h);
+    deadline = now_ns() + tick;
     while (!g_stop) {
         /* take frames until the deadline, then sleep to it exactly (absolute, no drift) */
         while (!g_stop && now_ns() < deadline) {
@@ -646,9 +825,14 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
         }
         h->tick_no = (uint64_t)rs->ticks + 1u;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        before_tick(h, c);
         if (ctrl_tick(c, ctrl_next_counter(c)) < 0)
             say("error", "tick %ld failed", rs->ticks + 1);
         rs->ticks++;
+        after_tick(h, c);
         {
             int64_t late = now_ns() - deadline;
             if (late > rs->max_late_ns)
@@ -668,7 +852,9 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 int main(int argc, char **argv)
 {
     static ctrl_t ctrl; /* static storage, as on the target: no heap */
+    static co_master_t co;
     static host_t host;
+    co_node_table_t nodes;
     opts_t o;
     port_t port;
     run_stats_t rs;
@@ -688,6 +874,22 @@ int main(int argc, char **argv)
     port.nv_write = port_nv_write;
     port.nv_read = port_nv_read;
 
+    co_default_nodes(&nodes);
+    {
+        unsigned j;
+        /* units per 1e-4 rad in Q16: N / 10000 * 65536, to nearest */
+        const int64_t q16 = ((int64_t)o.units_per_rad * 65536 + 5000) / 10000;
+        for (j = 0u; j < PROTO_N_SERVOS; j++)
+            if ((o.std_mask >> j) & 1u) {
+                nodes.node[j].profile = CO_PDO_STANDARD;
+                nodes.node[j].pos_per_e4_q16 = (int32_t)(q16 < 1 ? 1 : q16 > (1 << 30) ? (1 << 30) : q16);
+            }
+    }
+    if (co_init(&co, &o.co, &nodes, &port) != CO_OK) {
+        say("error", "CANopen master configuration refused: check --sdo-timeout-ms/--bootup-timeout-ms");
+        return EXIT_USAGE;
+    }
+    host.co = &co;
     rc = ctrl_init(&ctrl, &o.cfg, &port);
     if (rc != CTRL_OK) {
         say("error", "controller configuration refused (code %d): check --joints/--tick-ms/--layout", rc);
@@ -726,6 +928,7 @@ int main(int argc, char **argv)
         o.channel, o.bus_kind == HOST_BUS_UDP ? " (loopback, TTL 0)" : "",
         (unsigned)(o.cfg.tick_us / 1000u), (unsigned)o.cfg.n_joints, (unsigned)o.cfg.watchdog_ticks);
     ctrl_boot(&ctrl);
+    (void)co_start(&co); /* NMT reset communication (or, --canopen-boot none, NMT start) */
     memset(&rs, 0, sizeof rs);
     status = o.lockstep ? run_lockstep(&host, &ctrl, &o, &rs) : run_realtime(&host, &ctrl, &o, &rs);
     if (g_stop)
