@@ -35,7 +35,7 @@ class BusLogError(ValueError):
 class BusTrace:
     tick_s: float
     joint_names: tuple[str, ...]      # servo node n is joint_names[n - 1]
-    t: np.ndarray                     # (n,) s, simulated time of each tick
+    t: np.ndarray                     # (n,) s, simulated time of each tick (SYNC 1 at 0)
     targets: np.ndarray               # (n, 22) rad, SERVO_CMD targets (nan: none seen)
     teacher: np.ndarray               # (n, 22) rad, CTRL_TEACH samples for the tick (nan: none)
     mode: np.ndarray                  # (n,) CTRL_STATUS mode (-1: none)
@@ -121,6 +121,9 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
     if not ts:
         raise BusLogError(f"{path}: no SYNC in the log")
     s = np.array(stat, dtype=float)
-    return BusTrace(tick_s, proto.joint_names, np.array(ts), np.array(tgt), np.array(tch),
+    # the controller's CANopen boot comes before simulated time runs; the log stamps the cycles after it
+    # by whole ticks (sim/bus/buslog.py boot_end): SYNC 1 is the run's t = 0
+    t = np.array(ts) - ts[0]
+    return BusTrace(tick_s, proto.joint_names, t, np.array(tgt), np.array(tch),
                     s[:, 0].astype(int), s[:, 1].astype(int), s[:, 2].astype(int), s[:, 3], s[:, 4], s[:, 5],
                     commands, np.array(gyro))

@@ -277,6 +277,12 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     if cfg.scenario == "free" and cfg.fw_load is not False:
         fw_args += ["--load", str(cfg.load_slot)]
     fw_args += ["--canopen-boot", cfg.canopen_boot]
+    # a simulated drive answers from a Python process that may stall (a loaded machine, an emulated
+    # guest): the boot's SDO and boot-up waits scale with the peer timeout, never below the firmware's
+    # defaults (100 ms per SDO try, 1 s per boot-up try), so a lost drive is still named within seconds
+    peer_ms = int(cfg.peer_timeout_s * 1000)
+    fw_args += ["--sdo-timeout-ms", str(min(10000, max(100, peer_ms // 3))),
+                "--bootup-timeout-ms", str(min(10000, max(1000, peer_ms)))]
     fw_args += list(cfg.fw_args)
 
     log_channel = choice.channel if choice.kind == "socketcan" else "udp0"

@@ -36,20 +36,21 @@ def _start(args: list[str]) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_ticks(proc: subprocess.Popen, folder: Path, min_bytes: int = 20_000) -> None:
-    """Until the run's temporary bus log has grown (the tick loop is running), or the guard ends."""
+def _wait_for_ticks(proc: subprocess.Popen, folder: Path, min_syncs: int = 25) -> None:
+    """Until the run's temporary bus log holds min_syncs SYNC frames (the tick loop is running, past the
+    controller's CANopen boot, which writes thousands of frames before SYNC 1), or the guard ends."""
     tmp = folder / f".bus.log.{proc.pid}.tmp"
     end = time.monotonic() + WAIT_S
     while time.monotonic() < end:
         if proc.poll() is not None:
             out, err = proc.communicate()
             pytest.fail(f"exited early with {proc.returncode}: {err[-2000:]}")
-        if tmp.exists() and tmp.stat().st_size >= min_bytes:
+        if tmp.exists() and tmp.read_text(errors="replace").count(" 080#") >= min_syncs:
             return
         time.sleep(0.05)
     proc.kill()
     proc.communicate()
-    pytest.fail(f"{tmp} did not grow within {WAIT_S} s")
+    pytest.fail(f"{tmp} did not hold {min_syncs} SYNC frames within {WAIT_S} s")
 
 
 def _finish(proc: subprocess.Popen) -> tuple[int, str, str]:
