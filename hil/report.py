@@ -123,7 +123,8 @@ def server_lines(s: dict[str, Any], r: Any) -> list[str]:
     """A run on rcssserver3d: the server's figures, then the truth (monitor port) beside the estimate."""
     L = [f"hil: server {s.get('server')}: {s.get('server_mode')} mode, {s.get('server_messages')} messages, "
          f"{s.get('server_cycles')} cycles, {s.get('server_dropped')} dropped, {s.get('server_time_gaps')} lost "
-         f"cycles, {s.get('server_bad_messages')} bad, {s.get('server_unknown_predicates')} unknown predicates"]
+         f"cycles, {s.get('server_superseded', 0)} superseded (it ran ahead: the newer one answered), "
+         f"{s.get('server_bad_messages')} bad, {s.get('server_unknown_predicates')} unknown predicates"]
     est, err = s.get("estimate"), s.get("estimate_error")
     if s.get("pose") == "truth":
         m = s.get("monitor") or {}

@@ -302,8 +302,9 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     try:
         if cfg.canopen_boot not in ("full", "enable", "none"):
             raise ValueError(f"canopen_boot must be full, enable or none, got {cfg.canopen_boot!r}")
+        # none: the drives were left configured, enabled and started (no boot-up: that would say they reset)
         nodes = BusNodes(proto, tick_s=cfg.tick_s, preconfigured=cfg.canopen_boot == "none",
-                         stored_csp=cfg.canopen_boot == "enable")
+                         running=cfg.canopen_boot == "none", stored_csp=cfg.canopen_boot == "enable")
         cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,

@@ -463,11 +463,17 @@ class BusStats:
 class BusNodes:
     """All nodes of the simulated robot (servos 1..22, IMU 23, feet 24/25)."""
 
-    def __init__(self, proto: Protocol, *, autostart: bool = False, tick_s: float = 0.02,
+    def __init__(self, proto: Protocol, *, autostart: bool = False, running: bool = False, tick_s: float = 0.02,
                  **servo_options: Any) -> None:
         """servo_options go to every ServoNode (preconfigured=False: drives that a master must
-        configure and enable, as real ones)."""
+        configure and enable, as real ones).
+
+        running: the nodes were left running by a controller that restarts (cpgwalk-fw
+        --canopen-boot none, with preconfigured drives): `boot()` finds them OPERATIONAL and they
+        send no boot-up. A boot-up tells a CANopen master that the node has just reset, and the
+        controller's heartbeat consumer rightly takes a drive that resets under it as lost."""
         self.proto = proto
+        self.running = running
         self.tick_s = tick_s
         self.servos = [ServoNode(proto, j, **servo_options) for j in proto.joints]
         self.imu = ImuNode(proto, NODE_IMU, "imu")
@@ -486,6 +492,10 @@ class BusNodes:
 
     # ------------------------------------------------------------------ lifecycle
     def boot(self) -> list[can.Message]:
+        if self.running:
+            for n in self.nodes:
+                n.state = NmtState.OPERATIONAL
+            return []
         out = [m for n in self.nodes for m in n.boot()]
         if self.autostart:
             for n in self.nodes:

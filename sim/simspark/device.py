@@ -18,6 +18,19 @@ X))`, `(beam X Y DEG)`, then `settle_cycles` cycles holding every joint at 0, th
 Every cycle the device answers the newest perception with all 22 joint velocities and (syn)
 (harmless in real-time mode). In sync mode each message is answered in order; in real-time mode
 the messages that queued up while the caller was busy are counted as dropped and the newest is used.
+
+Catching up (sync mode). When the caller stays away longer than the server waits for an answer
+(the controller's CANopen boot between the settling and SYNC 1, a stall of a loaded machine), the
+sync server runs its one message ahead: it steps a cycle on our previous velocities (they persist)
+and sends the next perception. Answering the older one then puts every later answer one cycle
+late, for the rest of the run (a three-cycle delay: the server only ever waits for the message
+after the one we answer). So before answering, `step()` reads what has already arrived; a newer
+perception there *supersedes* the one in hand: it is taken (the pose estimate sees both) and
+answered instead. Nothing is lost: every message arrived and was read, the server ran the cycle in
+between, and the cycle count includes it (the run time jumps 0.04 s once). Such perceptions are
+counted as `superseded` (`SensorFrame.superseded`, the summary's `server_superseded`), neither lost
+nor dropped. (Keeping the server cycling with hold commands while the caller waits would instead
+run simulated time that the bus does not see, and cannot help when our own process stalls.)
 """
 from __future__ import annotations
 
@@ -55,6 +68,7 @@ class SensorFrame:
     pose: PoseEstimate | None = None
     play_mode: str | None = None
     dropped: int = 0                           # stale perceptions skipped (real-time mode)
+    superseded: int = 0                        # perceptions passed over for a newer one already queued (sync)
     truth: dict[str, Any] | None = None        # ground truth, only from our own simulator (OdeDevice)
     cycle: int | None = None                   # server cycles since the first perception (messages + lost)
     game_time: float | None = None             # s, the game clock of the GS perceptor (stands still before kick-off)
@@ -97,6 +111,7 @@ class SimSparkDevice:
         self._seq = 0
         self.time_anomalies = 0               # perceptions whose time step is implausible (see _lost_between)
         self.time_gaps = 0                    # cycles the server ran without a perception to us (real time)
+        self.superseded = 0                   # perceptions not answered: a newer one was queued (sync, see doc)
         self.cycle = 0                        # server cycles since the first perception
         self._bad_seen = 0
         self.assigned: tuple[int, str | None] | None = None   # (unum, team) the server gave us (first GS)
@@ -139,11 +154,19 @@ class SimSparkDevice:
     def step(self) -> SensorFrame:
         if self.mode is None:
             raise SimSparkError("simspark: step() before start()")
+        superseded = 0
+        if self.mode == "sync":
+            # the server ran ahead while we were away: answer the newest perception (module doc)
+            while (q := self.client.poll()) is not None:
+                self._take(q)
+                superseded += 1
+        self.superseded += superseded
         self._answer()
         before = self.client.stats.dropped
         p = self.client.recv() if self.mode == "sync" else self.client.recv_latest()
         frame = self._take(p)
         frame.dropped = self.client.stats.dropped - before
+        frame.superseded = superseded
         return frame
 
     def close(self) -> None:

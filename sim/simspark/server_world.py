@@ -389,7 +389,7 @@ class SimSparkWorld(DevicePlant):
                                "server_time_at_start": round(self._t0, 6)}   # server time of run time 0
         if c is not None:
             out["server"] = c.where
-        for k in ("mode", "probe_count", "time_gaps", "time_anomalies"):
+        for k in ("mode", "probe_count", "time_gaps", "time_anomalies", "superseded"):
             if hasattr(d, k):
                 out[f"server_{k}"] = getattr(d, k)
         if st is not None:
