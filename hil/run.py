@@ -278,10 +278,14 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         fw_args += ["--load", str(cfg.load_slot)]
     fw_args += ["--canopen-boot", cfg.canopen_boot]
     # a simulated drive answers from a Python process that may stall (a loaded machine, an emulated
-    # guest): the boot's SDO and boot-up waits scale with the peer timeout, never below the firmware's
-    # defaults (100 ms per SDO try, 1 s per boot-up try), so a lost drive is still named within seconds
+    # guest): the boot's SDO and boot-up waits are the peer timeout (a simulator that answers within
+    # the time the controller allows it is not lost; one SDO try is also answered only after the
+    # simulator has served the other drives' requests of the same round), never below the
+    # firmware's defaults (100 ms per SDO try, 1 s per boot-up try). A retry after a timeout changes
+    # the boot's frames on the bus; with peer_timeout_s / 3 the emulated guest (--peer-timeout 5)
+    # still timed out 25 SDOs in one boot.
     peer_ms = int(cfg.peer_timeout_s * 1000)
-    fw_args += ["--sdo-timeout-ms", str(min(10000, max(100, peer_ms // 3))),
+    fw_args += ["--sdo-timeout-ms", str(min(10000, max(100, peer_ms))),
                 "--bootup-timeout-ms", str(min(10000, max(1000, peer_ms)))]
     fw_args += list(cfg.fw_args)
 

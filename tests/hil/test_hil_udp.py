@@ -253,3 +253,23 @@ def test_a_controller_not_in_lockstep_is_a_clear_error(tmp_path: Path) -> None:
         fw.stop()
     print("\n".join(res.lines))
     assert not res.ok and "another SYNC producer" in res.error and "\n" not in res.error
+
+
+def test_canopen_boot_none_walks_as_the_full_boot(tmp_path: Path) -> None:
+    """--canopen-boot none: the drives were left configured, enabled and started, so the controller
+    must not lose them at tick 1 (a boot-up from them would say they reset) and must command the
+    same gait as after its own full boot, frame for frame from SYNC 1 (the drives end both boots
+    in the same state)."""
+    out = {}
+    for boot in ("full", "none"):
+        res = run(tmp_path, boot, scenario="play", teacher=WALK, seconds=2.0, canopen_boot=boot)
+        assert res.ok, res.error
+        fwlog = (tmp_path / boot / "firmware.log").read_text()
+        assert "drive lost" not in fwlog and "refused" not in fwlog.replace("refused_", ""), fwlog[-2000:]
+        assert res.summary["firmware_summary"]["watchdog_trips"] == 0
+        out[boot] = res.summary, [(m.arbitration_id, bytes(m.data)) for m in read_log(tmp_path / boot / "bus.log")
+                                  if 0x201 <= m.arbitration_id <= 0x216]
+    (full, cmd_full), (none, cmd_none) = out["full"], out["none"]
+    assert none["boot_frames"] == 0 and full["boot_frames"] > 1000
+    assert len(cmd_none) == 22 * 100 and cmd_none == cmd_full
+    assert none["distance_m"] == full["distance_m"] and none["distance_m"] > 0.3   # it walks (~0.45 m/s)

@@ -210,3 +210,70 @@ def test_the_firmware_walks_our_physics_through_the_server_protocol(tmp_path: Pa
     assert abs(s["distance_m"] / fwd - 1) < 0.08
     assert abs(s["lateral_m"] - lat) < 0.1
     assert abs(s["heading_change_deg"] - dh) < 3.0
+
+
+def _answered_by_content(fs: FakeServer, out: Path, ticks: int) -> tuple[list[bool], int, list[int]]:
+    """Which message each tick's answer was computed from, read from its content: the P law applied
+    to the newest message sent when it arrived (fs.sent[after_msg]) or to the one before, with that
+    tick's targets from the bus log; one of the two, or the test fails. Returns (per tick: it
+    answered the older one, the ticks whose two candidates differ, the run's unanswered messages)."""
+    db = cantools.database.load_file(str(DBC_PATH))
+    targets: dict[int, dict[str, float]] = {}
+    for m in can.CanutilsLogReader(str(out / "bus.log")):
+        if 0x201 <= m.arbitration_id <= 0x216:
+            d = db.decode_message(m.arbitration_id, m.data)
+            targets.setdefault(d["counter"], {})[NODE_JOINTS[m.arbitration_id - 0x201]] = d["target"]
+    assert sorted(targets) == list(range(1, ticks + 1))
+    eff_of = {p: e for p, e, _, _ in fs.joints}
+    answers = [fr for fr in fs.frames if fr.effectors()]
+    run, prev = answers[-ticks:], answers[-ticks - 1]
+    older_answered, telling = [], 0
+    for k, fr in enumerate(run, start=1):
+        cmd, cmd_prev = fr.effectors(), prev.effectors()
+
+        def law(msg: int) -> dict[str, float]:
+            return {j: _expected(j, math.radians(fs.sent[msg].angles_deg[j]), targets[k][j], cmd_prev[eff_of[j]],
+                                 fs.limits) for j in NODE_JOINTS}
+        new, old = law(fr.after_msg), law(fr.after_msg - 1)
+        fits_new = all(abs(cmd[eff_of[j]] - new[j]) <= 2e-6 for j in NODE_JOINTS)
+        fits_old = all(abs(cmd[eff_of[j]] - old[j]) <= 2e-6 for j in NODE_JOINTS)
+        assert fits_new or fits_old, (k, fr.after_msg, {j: (cmd[eff_of[j]], new[j], old[j]) for j in NODE_JOINTS})
+        telling += any(abs(new[j] - old[j]) > 1e-3 for j in NODE_JOINTS)
+        older_answered.append(not fits_new)
+        prev = fr
+    seen = {fr.after_msg for fr in run}
+    unanswered = [i for i in range(answers[-ticks - 1].after_msg + 1, run[-1].after_msg) if i not in seen]
+    return older_answered, telling, unanswered
+
+
+@pytest.mark.parametrize("boot, stall_at", [("full", None), ("enable", None), ("none", None), ("full", 40)])
+def test_after_the_boot_and_a_stall_every_answer_is_to_the_newest_message(tmp_path: Path, boot: str,
+                                                                          stall_at: int | None) -> None:
+    """The sync server runs one message ahead of an agent that stays away longer than it waits
+    (grace: the CANopen boot between the settling and SYNC 1, or a stall): the bridge must answer
+    the newest perception from then on (the two-cycle loop), not the one before it for ever. An
+    answer that was on its way while the server gave up waiting (a stall of about `grace`) is late
+    unavoidably; the next one must have caught up."""
+    import time as _time
+
+    def stall(k: int, _world: object) -> None:
+        if k == stall_at:
+            _time.sleep(1.0)       # five times the server's wait: it surely runs its message ahead
+    fs = FakeServer(mode="sync", grace=0.2).start()
+    try:
+        res = _run(tmp_path, fs, boot, scenario="play", seconds=2.0, teacher=WALK, pictures=False,
+                   canopen_boot=boot, before_tick=stall if stall_at else None)
+    finally:
+        fs.stop()
+    s = res.summary
+    assert res.ok, res.error
+    assert fs.errors == [] and s["ticks"] == 100 and s["canopen_boot"] == boot
+    assert (s["lost"], s["late"], s["server_dropped"], s["server_time_gaps"]) == (0, 0, 0, 0)
+    older, telling, unanswered = _answered_by_content(fs, tmp_path / boot, 100)
+    assert telling > 50            # the gait moves the joints: the two candidates differ
+    late_runs = [k for k in range(1, 100) if older[k - 1] and older[k]]
+    assert late_runs == [], f"ticks answering the older message twice in a row: {late_runs}"
+    # a message passed over is one the bridge counted as superseded (nothing lost, nothing dropped)
+    assert len(unanswered) <= s["server_superseded"]
+    if stall_at:
+        assert not older[stall_at - 1] and len(unanswered) >= 1 and s["server_cycles"] > s["ticks"]
