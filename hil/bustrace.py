@@ -22,6 +22,7 @@ from pathlib import Path
 import can
 import numpy as np
 
+from sim.base.robot import TICK_S
 from sim.bus.protocol import FrameError, Protocol
 
 N_SERVOS = 22
@@ -56,7 +57,7 @@ class BusTrace:
         return int(self.t.size)
 
 
-def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None = None) -> BusTrace:
+def read_bus_log(path: str | Path, tick_s: float = TICK_S, proto: Protocol | None = None) -> BusTrace:
     path = Path(path)
     proto = proto or Protocol()
     try:

@@ -401,7 +401,7 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
         for j, v in cond.joint_offset.items():
             start[j] = start.get(j, 0.0) + v
         if cond.push_s > 0:
-            pushes.append((int(round(cond.push_at_s / 0.02)) + 1, cond))
+            pushes.append((int(round(cond.push_at_s / TICK_S)) + 1, cond))
     goal: dict[str, Any] = {"t": None, "lat": None, "dist": None}
 
     def before(k: int, world: Any) -> None:
@@ -517,7 +517,7 @@ def handover_plot(L: Learned, joints: Sequence[str], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from teachers import atomic
+    from sim.base import atomic
     bt, h = L.bus, L.handover
     full = L.teacher_full[:, [list(L.shadow_trace.joints).index(j) for j in joints]]
     wins = [(h["t_blend"] - 0.6, h["t_blend"] + 1.9, "blend: the output leaves the teacher for the CPG"),
@@ -563,7 +563,7 @@ def acceptance_plot(walks: list[Walk], path: Path, max_drift: float = MAX_DRIFT_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from sim.record import load_recording
-    from teachers import atomic
+    from sim.base import atomic
     fig, ax = plt.subplots(figsize=(9, 4.5))
     for w in walks:
         rec = load_recording(w.out / "run.npz")
@@ -598,7 +598,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     from sim import render
     from sim.record import load_recording
     from teachers.playback import LoopedTeacher
-    from teachers import atomic
+    from sim.base import atomic
     from teachers.plots import plot_fig2
     from teachers.walk_eval import start_conditions
 
@@ -677,7 +677,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
             _say("  " + line)
         if o.sim == "simspark":
             _say(f"demo: walk on the server: {server_line(main_walk)}")
-        if main_walk.time < main_walk.t_cpg + 0.02 - 1e-9:   # not one tick on the CPG alone
+        if main_walk.time < main_walk.t_cpg + TICK_S - 1e-9:   # not one tick on the CPG alone
             how = f"fell at {main_walk.time:.2f} s" if main_walk.fell else f"ended at {main_walk.time:.2f} s (--walk-s)"
             raise DemoError(f"the walk {how}, before the stored CPG took over at {main_walk.t_cpg:.2f} s (the soft "
                             f"start's blend-in): nothing was walked on the CPG alone; see {main_walk.out}")
@@ -691,7 +691,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
             reflex_plot(main_walk.out, o.heading_reflex, o.out / "reflex.png", main_walk.t_cpg)
         lim = actuator_limits(main_walk.out / "run.npz", [j for j in joints if j not in held], main_walk.t_cpg + 1.0)
         report["walk"] = {**_walk_json(main_walk), "rms_pct_vs_teacher": rms, "actuator_limits": lim}
-        own = float(np.abs(np.diff(LoopedTeacher(tch).at(np.arange(0.0, 20 * tch.period, 0.02)), axis=0)).max())
+        own = float(np.abs(np.diff(LoopedTeacher(tch).at(np.arange(0.0, 20 * tch.period, TICK_S)), axis=0)).max())
         if o.soft_start:
             _say(f"demo: walk start: the teacher blends the robot from standing into the gait over "
                  f"{teacher_ramp_s(tch):g} s, then at {main_walk.t_cpg:.2f} s the stored CPG takes over (load + "

@@ -36,7 +36,7 @@ def reflex_plot(walk_dir: Path, params: Any, path: Path, t_cpg: float | None = N
 
     from sim.record import load_recording
     from sim.world import heading_of
-    from teachers import atomic
+    from sim.base import atomic
     tr = reflex_trace(walk_dir / "bus.log", params)
     rec = load_recording(walk_dir / "run.npz")
     t = rec.field("time")

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from hil.scenario import MODE_NAMES
+from sim.base.robot import TICK_S
 
 
 def pictures(out: Path, npz: Path, trace: list, joints: tuple[str, ...], scenario: str, gif: bool, r: Any) -> list[Path]:
@@ -78,7 +79,7 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
         L.append(f"hil: teacher {s['teacher']}, CPG joints {' '.join(s['cpg_joints'])}")
     tps = s.get("ticks_per_wall_s")
     L.append(f"hil: ticks {s['ticks']} ({s['sim_seconds']:.2f} s simulated) in {wall_run:.2f} s wall"
-             + (f" = {tps:.0f} ticks/s ({tps * 0.02:.1f}x real time)" if tps else ""))
+             + (f" = {tps:.0f} ticks/s ({tps * TICK_S:.1f}x real time)" if tps else ""))
     if "lost" in s:
         L.append(f"hil: frames {s['frames_on_bus']} on the bus (simulator sent {s['frames_sim_tx']}, received "
                  f"{s['frames_ctrl_rx']}); lost {s['lost']}, duplicate {s['duplicate']}, late {s['late']}, "

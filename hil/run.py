@@ -21,6 +21,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from sim.base.robot import SIMSPARK_CYCLE_S, TICK_S
 from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
@@ -56,7 +57,7 @@ class RunConfig:
     store_slot: Optional[int] = 0      # learn: store the learned parameters here at the switch
     load_slot: int = 0                 # free: load from here
     settle_s: float = 1.0
-    tick_s: float = 0.02
+    tick_s: float = TICK_S
     retry_s: float = 0.4
     peer_timeout_s: float = 1.0
     connect_timeout_s: float = 10.0
@@ -138,6 +139,14 @@ def _atomic_json(path: Path, data: Any) -> None:
 SIMS = ("ode", "simspark")
 
 
+def check_step(world_dt: float, tick_s: float) -> None:
+    """The lockstep drivers advance the world one physics step per controller tick, so its step
+    must be the tick (a 10 ms world under a 20 ms tick would walk at half speed, silently)."""
+    if abs(world_dt - tick_s) > 1e-12:
+        raise ValueError(f"the world's physics step is {world_dt:g} s but the controller's tick is {tick_s:g} s: "
+                         f"hil run advances one step per tick, so they must be equal (sim.options.WorldOptions.dt)")
+
+
 def _server_world(cfg: RunConfig) -> Any:
     """The running rcssserver3d's NAO with the World API the run uses (sim/simspark/server_world.py).
     Nothing connects before its reset(). Lockstep only: the server's cycle paces the ticks (sync mode:
@@ -149,8 +158,9 @@ def _server_world(cfg: RunConfig) -> Any:
     if cfg.realtime:
         raise ValueError("--realtime cannot drive the server: its own cycle paces the bus (the bridge sends "
                          "SYNC once per server cycle); run without --realtime")
-    if abs(cfg.tick_s - 0.02) > 1e-9:
-        raise ValueError(f"the server's cycle is 20 ms; the tick must be 0.02 s, got {cfg.tick_s}")
+    if abs(cfg.tick_s - SIMSPARK_CYCLE_S) > 1e-9:
+        raise ValueError(f"the server's cycle is {SIMSPARK_CYCLE_S * 1000:g} ms; the tick must be {SIMSPARK_CYCLE_S} s, "
+                         f"got {cfg.tick_s}")
     mon = (MonitorClient(cfg.server_host, cfg.server_monitor_port, timeout=cfg.server_timeout_s)
            if cfg.server_monitor_port is not None else None)
     fxy = None if cfg.server_start is None else (cfg.server_start[0], cfg.server_start[1])
@@ -243,6 +253,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
                               monitor_port=cfg.server_monitor_port or 3200).start()
     try:
         world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
+        check_step(world.options.dt, cfg.tick_s)
         proto.check_joint_order(world.joint_names)
         posture = np.zeros(world.n_joints)
         if cfg.start_posture is not None:

@@ -19,6 +19,7 @@ from typing import Optional, Sequence
 import can
 import numpy as np
 
+from sim.base.robot import TICK_S
 from sim.bus.lockstep import TickAnswer
 from sim.bus.protocol import CMD_FREE_RUN, CMD_LEARN, CMD_STORE, Protocol
 
@@ -49,7 +50,7 @@ class Scenario:
     # starts from a chosen posture; None: store at once. store_period: the teacher's period, s
     store_phase: Optional[float] = None
     store_period: float = 0.0
-    tick_s: float = 0.02
+    tick_s: float = TICK_S
     stored_at: Optional[float] = None         # learn: instant the loaded controller starts from
     streaming: bool = False
     switched_at: Optional[float] = None       # learn: simulated time of the switch to free running

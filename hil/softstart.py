@@ -27,6 +27,7 @@ from typing import Any, Sequence
 import can
 import numpy as np
 
+from sim.base.robot import TICK_S
 from sim.bus.protocol import CMD_FREE_RUN, CMD_LEARN, CMD_LOAD, Protocol
 
 
@@ -39,7 +40,7 @@ class SoftStart:
     """RunConfig.extra for a walk: the ramped teacher, then load + free_run at tick `handover_tick`."""
 
     def __init__(self, proto: Protocol, teacher: Any, joints: Sequence[str], stand: dict[str, float],
-                 t_store: float, ramp_s: float = 1.0, slot: int = 0, tick_s: float = 0.02) -> None:
+                 t_store: float, ramp_s: float = 1.0, slot: int = 0, tick_s: float = TICK_S) -> None:
         from teachers.playback import LoopedTeacher
         if ramp_s <= 0:
             raise ValueError(f"soft start: ramp_s must be > 0, got {ramp_s}")

@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--heading", type=float, default=0.0,
                         help="start heading, deg counter-clockwise from world +x (default 0)")
     common.add_argument("--settle", type=float, default=0.0, help="settle this long after the beam first, s")
-    common.add_argument("--dt", type=float, default=0.02, help="physics step, s (default 0.02, the server's)")
+    common.add_argument("--dt", type=float, default=WorldOptions.dt, help=f"physics step, s (default {WorldOptions.dt:g}, the tick and the server's cycle)")
     common.add_argument("--solver", choices=SOLVERS, default="step", help="ODE solver (default step = dWorldStep)")
     common.add_argument("--kp", type=float, default=WorldOptions.servo_kp, help="servo gain, 1/s")
     common.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="robot model file")

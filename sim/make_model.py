@@ -16,16 +16,15 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from sim.base.robot import JOINT_NAMES
+
 REPO = Path(__file__).resolve().parent.parent
 REFERENCE = REPO / "sim" / "reference" / "nao_model.json"
 MODEL = Path(__file__).resolve().parent / "nao_type0.json"
 
 # The canonical joint order of every array in sim/ (targets, angles, recordings, bus node ids):
-# the order of the SimSpark perceptor list, head, right arm, left arm, right leg, left leg.
-JOINT_ORDER = ["hj1", "hj2",
-               "raj1", "raj2", "raj3", "raj4", "laj1", "laj2", "laj3", "laj4",
-               "rlj1", "rlj2", "rlj3", "rlj4", "rlj5", "rlj6",
-               "llj1", "llj2", "llj3", "llj4", "llj5", "llj6"]
+# the one joint table's (sim/base/robot.py), SimSpark's perceptor order.
+JOINT_ORDER = list(JOINT_NAMES)
 
 
 def _shape(b: dict[str, Any]) -> dict[str, Any]:

@@ -6,13 +6,15 @@ import math
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from sim.base.robot import TICK_S
+
 SOLVERS = ("step", "quickstep")
 
 
 @dataclass(frozen=True)
 class WorldOptions:
     # --- integration (physics.json physics_engine) ---
-    dt: float = 0.02                  # s; SimSpark: one dWorldStep of 0.02 s per cycle
+    dt: float = TICK_S                # s; one step per controller tick (SimSpark: one dWorldStep of 0.02 s per cycle)
     solver: str = "step"              # "step" = dWorldStep (SimSpark), "quickstep" = dWorldQuickStep
     quickstep_iterations: int = 20    # only for solver="quickstep" (ODE's default)
     gravity: float = 9.81             # m/s², along -z

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from teachers import atomic
+from sim.base import atomic
 from teachers.nao_joints import JOINT_NAMES, JOINTS, MAX_SPEED_RAD_S
 
 JOINT_SETS: dict[str, tuple[str, ...]] = {

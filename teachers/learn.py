@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from teachers import atomic
+from sim.base import atomic
 from teachers.metrics import MIN_AMPLITUDE_RAD, amplitude, phase_drift, rms_percent, window_omegas
 from teachers.nao_joints import JOINTS
 from teachers.playback import LoopedTeacher

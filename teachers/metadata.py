@@ -19,11 +19,12 @@ import os
 from collections.abc import Mapping
 from typing import Any
 
+from sim.base.robot import TICK_S
 from teachers.nao_joints import JOINT_NAMES, JOINTS
 
 # The server's physics step (sim/reference/physics.json, WorldOptions.dt): the simulator's P servo
 # q += kp dt (target - q) overshoots for kp dt > 1 and diverges for kp dt >= 2.
-SERVO_DT_S = 0.02
+SERVO_DT_S = TICK_S   # the ODE world's step is the tick (hil run checks it)
 SERVO_KP_MAX = 2.0 / SERVO_DT_S      # 1/s, exclusive
 RAMP_S_MAX = 10.0                    # s: a blend-in longer than this is a unit mistake (ms?)
 LIMIT_SLACK_RAD = 1e-6

@@ -18,7 +18,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import numpy.typing as npt  # noqa: E402
 
-from teachers import atomic  # noqa: E402
+from sim.base import atomic  # noqa: E402
 from teachers.metrics import MIN_AMPLITUDE_RAD, amplitude  # noqa: E402
 from teachers.trace import LearnTrace  # noqa: E402
 

@@ -46,7 +46,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from teachers import atomic
+from sim.base import atomic
 from teachers.gait import (ARM_PITCH_RANGE, PERIOD_RANGE_S, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec,
                            load_params, save_params, teacher_from_params)
 from teachers.heading import HeadingError, HeadingParams

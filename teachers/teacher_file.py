@@ -22,7 +22,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim.trajectory import TIME_COLUMNS   # "t", "time", "time_s": the names sim replay takes too
-from teachers import atomic
+from sim.base import atomic
 from teachers.nao_joints import JOINT_NAMES, JOINTS
 from teachers.period import estimate_period
 

@@ -9,8 +9,8 @@
             (c)->port->log((c)->port->user, (lvl), (ev), (int32_t)(a), (int32_t)(b));           \
     } while (0)
 
-/* canonical indices of the default joints: rlj3 rlj4 rlj5 llj3 llj4 llj5 */
-static const uint8_t ctrl_pitch_joints[6] = {12u, 13u, 14u, 18u, 19u, 20u};
+/* canonical indices of the default joints (sim/base/robot.py CPG_JOINTS via proto_robot.h) */
+static const uint8_t ctrl_pitch_joints[PROTO_CPG_N_DEFAULT] = PROTO_CPG_DEFAULT_JOINTS_INIT;
 
 static uint32_t sat_inc(uint32_t v) { return v == UINT32_MAX ? v : v + 1u; }
 
@@ -84,12 +84,12 @@ void ctrl_default_config(ctrl_config_t *cfg)
         return;
     memset(cfg, 0, sizeof *cfg);
     cfg->layout = (uint8_t)CPG_LAYOUT_TWO_LAYER;
-    cfg->n_joints = 6u;
-    for (j = 0u; j < 6u; j++)
+    cfg->n_joints = (uint8_t)PROTO_CPG_N_DEFAULT;
+    for (j = 0u; j < PROTO_CPG_N_DEFAULT; j++)
         cfg->joint[j] = ctrl_pitch_joints[j];
     cfg->rhythm_joint = 0u;
     cfg->produce_sync = 0u;
-    cfg->tick_us = 20000u;
+    cfg->tick_us = PROTO_TICK_US;
     cfg->watch_mask = (1u << PROTO_N_SERVOS) - 1u;
     cfg->watchdog_ticks = 3u;
     cfg->heartbeat_ticks = 50u;

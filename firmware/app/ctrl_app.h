@@ -45,6 +45,7 @@
 #include "hdg.h"
 #include "port.h"
 #include "proto.h"
+#include "proto_robot.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -58,8 +59,8 @@ extern "C" {
 
 #define CTRL_CMD_QUEUE 8u
 /* canonical indices of the joints the heading reflex turns: the hip yaw-pitch joints */
-#define CTRL_JOINT_RLJ1 10u
-#define CTRL_JOINT_LLJ1 16u
+#define CTRL_JOINT_RLJ1 PROTO_JOINT_RLJ1
+#define CTRL_JOINT_LLJ1 PROTO_JOINT_LLJ1
 /* frames of one tick: 22 servo targets, heartbeat, EMCY, NMT, command diag, diag, status, SYNC */
 #define CTRL_TX_MAX (PROTO_N_SERVOS + 7u)
 /* reasons a command is refused: PROTO_CMD_REFUSED_STATE .. _QUEUE (1..5) */

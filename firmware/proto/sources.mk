@@ -2,4 +2,4 @@
 # consumer builds (firmware/Makefile, the cffi test module in tests/bus/codec_ffi.py, the fuzzer).
 # Paths are relative to this directory.
 PROTO_SRCS := proto_codec.c proto_nodes.c
-PROTO_HDRS := proto.h proto_frame.h
+PROTO_HDRS := proto.h proto_frame.h proto_robot.h

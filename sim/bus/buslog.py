@@ -19,6 +19,8 @@ from typing import Optional
 
 import can
 
+from sim.base.robot import TICK_S
+
 BITRATE = 1_000_000
 
 
@@ -30,7 +32,7 @@ def frame_bits(n_bytes: int, stuffing: bool = True) -> int:
 
 
 class BusLog:
-    def __init__(self, path: str | pathlib.Path | None, channel: str = "vcan0", tick_s: float = 0.02,
+    def __init__(self, path: str | pathlib.Path | None, channel: str = "vcan0", tick_s: float = TICK_S,
                  bitrate: int = BITRATE) -> None:
         self.path = pathlib.Path(path) if path is not None else None
         self.channel = channel

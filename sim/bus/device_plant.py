@@ -28,6 +28,8 @@ from typing import Any, Callable, Mapping, Optional, Protocol as TypingProtocol,
 
 import numpy as np
 
+from sim.base.robot import SIMSPARK_CYCLE_S
+
 FEET = ("rf", "lf")        # the bus's foot order: row 0 right (node 24), row 1 left (node 25)
 
 
@@ -82,7 +84,7 @@ class DevicePlant:
         self._frame: Any = None
         self._t0 = 0.0
         self._c0 = 0
-        self.cycle_s = 0.02            # s per device cycle (frames that carry a cycle count)
+        self.cycle_s = SIMSPARK_CYCLE_S  # s per device cycle (frames that carry a cycle count)
         self._targets = np.zeros(self.n_joints)
         self.steps = 0
 

@@ -27,6 +27,7 @@ from typing import Any, Callable, Optional, Protocol as TypingProtocol, Sequence
 import can
 import numpy as np
 
+from sim.base.robot import TICK_S
 from sim.bus.buslog import BusLog
 from sim.bus.nodes import BusNodes, SensorFrame
 from sim.bus.protocol import FC_HB, HB_PREOP, NMT_START, NODE_CTRL, FrameError, Protocol, sync_next
@@ -93,7 +94,7 @@ ExtraFrames = Callable[[int, int, float], Sequence[can.Message]]
 
 class LockstepDriver:
     def __init__(self, bus: can.BusABC, proto: Protocol, plant: Plant, nodes: BusNodes, *,
-                 log: Optional[BusLog] = None, tick_s: float = 0.02, retry_s: float = 0.4,
+                 log: Optional[BusLog] = None, tick_s: float = TICK_S, retry_s: float = 0.4,
                  peer_timeout_s: float = 1.0, connect_timeout_s: float = 10.0,
                  peer_alive: Optional[Callable[[], Optional[str]]] = None, canopen_boot: bool = False) -> None:
         """canopen_boot: the controller boots the drives as a CANopen master (cpgwalk-fw

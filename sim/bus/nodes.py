@@ -40,6 +40,7 @@ import numpy as np
 
 from canopen.sdo import SdoAbortedError
 
+from sim.base.robot import TICK_S
 from sim.bus.cia402 import CW_HALT, Drive402, State
 from sim.bus.codrive import ABORT_VALUE_RANGE, CoDevice, PdoPlan
 from sim.bus.protocol import (EMCY_FOLLOWING, EMCY_NO_ERROR, EMCY_PDO_LENGTH, EMCY_PROTOCOL, EMCY_REG_COMM,
@@ -463,7 +464,7 @@ class BusStats:
 class BusNodes:
     """All nodes of the simulated robot (servos 1..22, IMU 23, feet 24/25)."""
 
-    def __init__(self, proto: Protocol, *, autostart: bool = False, tick_s: float = 0.02,
+    def __init__(self, proto: Protocol, *, autostart: bool = False, tick_s: float = TICK_S,
                  **servo_options: Any) -> None:
         """servo_options go to every ServoNode (preconfigured=False: drives that a master must
         configure and enable, as real ones)."""

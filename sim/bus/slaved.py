@@ -16,6 +16,7 @@ from typing import Any, Callable, Optional
 
 import can
 
+from sim.base.robot import TICK_S
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import ExtraFrames, LinkStats, PeerLost, Plant
 from sim.bus.nodes import BusNodes
@@ -24,7 +25,7 @@ from sim.bus.protocol import FrameError, Protocol, sync_delta, sync_next
 
 class SlavedDriver:
     def __init__(self, bus: can.BusABC, proto: Protocol, plant: Plant, nodes: BusNodes, *,
-                 log: Optional[BusLog] = None, tick_s: float = 0.02, peer_timeout_s: float = 1.0,
+                 log: Optional[BusLog] = None, tick_s: float = TICK_S, peer_timeout_s: float = 1.0,
                  connect_timeout_s: float = 10.0, peer_alive: Optional[Callable[[], Optional[str]]] = None) -> None:
         self.bus, self.proto, self.plant, self.nodes = bus, proto, plant, nodes
         self.log = log if log is not None else BusLog(None, tick_s=tick_s)

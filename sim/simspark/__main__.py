@@ -17,6 +17,8 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from sim.base.robot import SIMSPARK_CYCLE_S
+
 from .client import DEFAULT_HOST, DEFAULT_PORT, SimSparkError
 from .device import MODES, SimSparkDevice
 from .joints import JOINT_NAMES
@@ -56,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
               f"(probe saw {dev.probe_count} message(s)), t={frame.time:.2f}, feet on the ground: "
               f"{' '.join(f for f, c in frame.contact.items() if c) or 'none (beam failed?)'}", flush=True)
         t0 = frame.time
-        n = int(round(args.seconds / 0.02))
+        n = int(round(args.seconds / SIMSPARK_CYCLE_S))
         for _ in tqdm(range(n), desc="cycles", disable=args.quiet, leave=False):
             target = args.offset + args.amp * math.sin(2 * math.pi * args.freq * (frame.time - t0))
             dev.set_targets({args.joint: target})
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
         dev.close()
     st = dev.client.stats
     # the perceived angle lags the target by the 2-cycle latency plus the servo's first-order lag
-    lag = 2 + int(round(1 / (dev.servos.kp * 0.02)))
+    lag = 2 + int(round(1 / (dev.servos.kp * SIMSPARK_CYCLE_S)))
     errs = [abs(log[k + lag][2] - log[k][1]) for k in range(len(log) - lag)]
     rms = math.sqrt(sum(e * e for e in errs) / len(errs)) if errs else float("nan")
     pose = frame.pose

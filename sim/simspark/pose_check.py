@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from sim.base.robot import SIMSPARK_CYCLE_S
 from sim.trajectory import read_trajectory
 
 from .joints import JOINT_NAMES
@@ -61,9 +62,9 @@ def check(gait: Path = DEFAULT_GAIT, seconds: float = 6.0, heading_deg: float = 
     h0 = math.radians(f.truth["heading_deg"])
     fwd, right = np.array([math.cos(h0), math.sin(h0), 0.0]), np.array([math.sin(h0), -math.cos(h0), 0.0])
     rows: list[tuple[float, np.ndarray, np.ndarray, float, float]] = []
-    n = int(round(seconds / 0.02))
+    n = int(round(seconds / SIMSPARK_CYCLE_S))
     for k in tqdm(range(n), desc="pose check", disable=not progress, leave=False):
-        t = (k + 1) * 0.02
+        t = (k + 1) * SIMSPARK_CYCLE_S
         target = tr.targets(JOINT_NAMES, np.array([t]))[0] * min(1.0, t / ramp_s)
         dev.set_targets(dict(zip(JOINT_NAMES, target)))
         f = dev.step()

@@ -45,6 +45,7 @@ from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from sim.base.robot import SIMSPARK_CYCLE_S
 from sim.bus.device_plant import DevicePlant, DeviceSensors
 from sim.model import DEFAULT_MODEL, Model, load_model
 from sim.options import WorldOptions
@@ -91,8 +92,8 @@ class SimSparkWorld(DevicePlant):
         self.model = model or load_model(DEFAULT_MODEL)
         super().__init__(device, self.model.joint_names)
         self.options = options or WorldOptions()
-        if abs(self.options.dt - 0.02) > 1e-12:
-            raise ValueError(f"SimSparkWorld: the server's cycle is 0.02 s; options.dt is {self.options.dt}")
+        if abs(self.options.dt - SIMSPARK_CYCLE_S) > 1e-12:
+            raise ValueError(f"SimSparkWorld: the server's cycle is {SIMSPARK_CYCLE_S} s; options.dt is {self.options.dt}")
         self.monitor = monitor
         self.play_mode = play_mode        # set over the monitor at the start (BeforeKickOff: the referee acts)
         self.field_xy = field_xy          # None: the lane start for the heading (monitor), else (-2, 0) (beam)
@@ -265,7 +266,7 @@ class SimSparkWorld(DevicePlant):
         the current perception's (before kick-off the clock stands still; the sample is then up to a
         cycle off)."""
         if t.game_time is not None and self._gt0 is not None and self.play_mode == "PlayOn":
-            return round((t.game_time - self._gt0) / 0.02) * 0.02
+            return round((t.game_time - self._gt0) / SIMSPARK_CYCLE_S) * SIMSPARK_CYCLE_S
         return self.time
 
     # ------------------------------------------------------------------ Plant / World API

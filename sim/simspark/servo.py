@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 
+from sim.base.robot import SIMSPARK_CYCLE_S
 from sim.options import WorldOptions
 
 from .joints import BY_PERCEPTOR, JOINT_NAMES, MAX_SPEED_RAD_S
@@ -32,7 +33,7 @@ from .joints import BY_PERCEPTOR, JOINT_NAMES, MAX_SPEED_RAD_S
 __all__ = ["DEFAULT_KP", "CYCLE_S", "LIMIT_MARGIN_RAD", "VelocityServos"]
 
 DEFAULT_KP: float = WorldOptions().servo_kp   # 1/s, the same default as our simulator's servos
-CYCLE_S = 0.02                                # server cycle (one dWorldStep of 20 ms)
+CYCLE_S = SIMSPARK_CYCLE_S                    # server cycle (one dWorldStep of 20 ms)
 LIMIT_MARGIN_RAD = math.radians(0.5)
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from teachers import atomic
+from sim.base import atomic
 from teachers.teacher_file import (
     Teacher,
     TeacherColumnError,
