@@ -8,7 +8,8 @@ digests mean the controller and the simulated robot exchanged the same bits.
   unshare -rn sh -c 'ip link set lo up && .venv/bin/python -m tests.hil.buslog_digest --check out/digests.json'
 
 Runs (fixed --port, UDP bus): stand 5 s, play teachers/walk6.csv 10 s, learn 60 s, free 10 s from
-the learn run's store. Run it in a private network namespace (COMMON rules: the bus is multicast).
+the learn run's store; peer timeout 10 s and SYNC retry 5 s so that a loaded machine changes
+nothing. Run it in a private network namespace (the bus is multicast).
 """
 from __future__ import annotations
 
@@ -26,7 +27,9 @@ PORT = "43199"
 
 
 def _runs(out: Path) -> list[tuple[str, list[str]]]:
-    common = ["--bus", "udp", "--port", PORT, "--no-pictures"]
+    # generous timeouts: a SYNC repeated on a loaded machine (--retry) would be a frame more in the
+    # log, and a peer timeout would end the run; neither is what the digest is about
+    common = ["--bus", "udp", "--port", PORT, "--no-pictures", "--peer-timeout", "10", "--retry", "5"]
     return [
         ("stand", ["--scenario", "stand", "--seconds", "5", *common]),
         ("play", ["--scenario", "play", "--teacher", TEACHER, "--seconds", "10", *common]),
