@@ -66,9 +66,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--bus", default="auto", help="auto (default), udp, or a SocketCAN interface (vcan0, can0)")
     r.add_argument("--port", type=int, default=43113, help="UDP port of the host-local bus (default 43113)")
     r.add_argument("--group", default="239.74.163.2", help="IPv4 multicast group of the UDP bus (default python-can's)")
-    r.add_argument("--teacher", type=Path, help="teacher CSV (teachers/README.md); default: the simulator's "
-                                                "example gait sim/examples/example_walk6.csv (else the synthetic "
-                                                "walk of teachers.make_synthetic, generated in memory)")
+    r.add_argument("--teacher", type=Path, help="teacher CSV (teachers/README.md); default: the committed "
+                                                "teacher, teachers.default_teacher() (teachers/walk6.csv)")
     r.add_argument("--out", type=Path, help="output folder (default out/hil/<scenario>)")
     r.add_argument("--nv-dir", type=Path, help="learned-parameter store of the firmware (default <out>/nv)")
     r.add_argument("--store", type=int, default=0, metavar="SLOT",

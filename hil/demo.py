@@ -73,10 +73,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from hil import outputs, signals
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
-EXAMPLE_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
-WALK_TEACHER = REPO_ROOT / "teachers" / "walk6.csv"
 GOAL_M = 25.0
 MAX_DRIFT_M = 1.5
 MIN_SPEED = 0.8
@@ -91,8 +89,9 @@ ACCEPTANCE_OUTPUTS = ("start*", "acceptance.json", "acceptance_paths.png")
 
 
 def default_teacher() -> Path:
-    """teachers/walk6.csv (the CMA-ES teacher) once it exists, else the simulator's example gait."""
-    return WALK_TEACHER if WALK_TEACHER.exists() else EXAMPLE_TEACHER
+    """The committed teacher (teachers.default_teacher(): a new default there follows here)."""
+    from teachers import default_teacher as committed
+    return committed()
 
 
 class DemoError(RuntimeError):
@@ -774,8 +773,7 @@ def _walk_json(w: Walk) -> dict[str, Any]:
 
 def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None:
     ap.add_argument("--teacher", type=Path, default=None,
-                    help=f"teacher CSV (default {WALK_TEACHER.relative_to(REPO_ROOT)} when it exists, else "
-                         f"{EXAMPLE_TEACHER.relative_to(REPO_ROOT)}); now: {default_teacher().relative_to(REPO_ROOT)}")
+                    help=f"teacher CSV (default the committed teacher, {default_teacher().relative_to(REPO_ROOT)})")
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     if acceptance:
         ap.add_argument("--nv-dir", type=Path, help="stored parameters (default <out>/learn/nv, from python -m hil demo)")

@@ -14,7 +14,7 @@ import subprocess
 from pathlib import Path
 from typing import Optional, Sequence
 
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
 FW_BIN = REPO_ROOT / "build" / "firmware" / "host" / "cpgwalk-fw"
 # cpgwalk-fw writes one line per event to stderr as "cpgwalk-fw: <level>: <text>", level one of

@@ -16,8 +16,9 @@ from collections.abc import Iterable
 from pathlib import Path
 
 PREVIOUS = "previous"
-# temporary names with the writer's PID: .bus.log.<pid>.tmp (sim/bus/buslog.py), .summary.json.<pid>.tmp
-_PID_TMP = re.compile(r"^\..+\.(\d+)\.tmp(\.d)?$")   # .d: a staging folder of set_aside()
+# temporary names with the writer's PID: .bus.log.<pid>.tmp (sim/bus/buslog.py), .summary.json.<random>.<pid>.tmp
+# and .status.png.<random>.<pid>.tmp.png (sim.base.atomic)
+_PID_TMP = re.compile(r"^\..+\.(\d+)\.tmp(\.d|\.[A-Za-z0-9]+)?$")   # .d: a staging folder of set_aside(); .png: sim.base.atomic (keep_suffix)
 
 
 def _alive(pid: int) -> bool:

@@ -1,13 +1,13 @@
 """What a HIL run leaves behind for people: the summary lines and the pictures (headless, Agg)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hil.scenario import MODE_NAMES
+from sim.base import atomic
 from sim.base.robot import TICK_S
 
 
@@ -64,11 +64,10 @@ def status_plot(path: Path, trace: list, joints: tuple[str, ...], scenario: str)
             ax.legend(loc="upper left", fontsize=7, ncol=2)
     fig.suptitle(f"hil {scenario}: controller status and targets as seen on the bus")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    try:
+        return atomic.save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
 
 
 def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:

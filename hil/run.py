@@ -21,6 +21,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from sim.base import atomic
 from sim.base.robot import SIMSPARK_CYCLE_S, TICK_S
 from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
@@ -30,14 +31,13 @@ from hil.scenario import Scenario, TeacherSource
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import LockstepDriver, LockstepError, TickAnswer
 from sim.bus.nodes import BusNodes
-from sim.bus.protocol import REPO_ROOT, Protocol
+from sim.bus.protocol import Protocol
 from sim.bus.slaved import SlavedDriver
 from sim.bus.transport import open_bus
 
 DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmware's default CPG joints
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
 # teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
-DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
 # what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
 # learned parameters from run to run, as a controller's flash would)
 RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
@@ -51,7 +51,7 @@ class RunConfig:
     bus: str = "auto"                  # auto, udp, or a SocketCAN interface
     port: int = 43113
     group: str = "239.74.163.2"
-    teacher: Optional[Path] = None     # CSV; None: DEFAULT_TEACHER, else the synthetic walk
+    teacher: Optional[Path] = None     # CSV; None: teachers.default_teacher()
     out: Path = Path("out/hil")
     nv_dir: Optional[Path] = None      # where store/load keep learned parameters (default <out>/nv)
     store_slot: Optional[int] = 0      # learn: store the learned parameters here at the switch
@@ -112,28 +112,17 @@ class RunResult:
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
+    from teachers import default_teacher
     from teachers.playback import LoopedTeacher
-    path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
-    if path is not None:
-        from teachers.teacher_file import check_ticks, read_teacher
-        tch = read_teacher(path)
-        check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
-        src = str(path)
-    else:
-        from teachers.make_synthetic import make_teacher
-        tch = make_teacher()
-        src = "synthetic walk (teachers.make_synthetic, 1.6 Hz, seed 0)"
-    return TeacherSource(LoopedTeacher(tch), tch.joints), src
+    from teachers.teacher_file import check_ticks, read_teacher
+    path = cfg.teacher if cfg.teacher is not None else default_teacher()
+    tch = read_teacher(path)
+    check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
+    return TeacherSource(LoopedTeacher(tch), tch.joints), str(path)
 
 
 def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    atomic.write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 SIMS = ("ode", "simspark")

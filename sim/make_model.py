@@ -10,12 +10,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from sim.base import atomic
 from sim.base.robot import JOINT_NAMES
 
 REPO = Path(__file__).resolve().parent.parent
@@ -114,13 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         same = a.out.exists() and a.out.read_text() == text
         print(f"make_model: {a.out} {'matches' if same else 'DIFFERS from'} {a.reference}")
         return 0 if same else 1
-    fd, tmp = tempfile.mkstemp(dir=a.out.parent, prefix=".model-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    _umask = os.umask(0)
-    os.umask(_umask)
-    os.chmod(tmp, 0o666 & ~_umask)   # mkstemp makes 0600; give the file normal permissions
-    os.replace(tmp, a.out)
+    atomic.write_text(a.out, text)
     print(f"make_model: wrote {a.out}")
     return 0
 

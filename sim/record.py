@@ -7,14 +7,13 @@ preallocated numpy blocks that the C layer writes directly (no per-step Python),
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from sim.base import atomic
 from sim.world import frame_field
 
 
@@ -67,19 +66,7 @@ class Recorder:
             raise ValueError("Recorder.save: nothing recorded (never attached to a world)")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, frames=self.frames(), meta=np.array(json.dumps(self.meta)))
-            _umask = os.umask(0)
-            os.umask(_umask)
-            os.chmod(tmp, 0o666 & ~_umask)   # mkstemp makes 0600; give the file normal permissions
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return atomic.save_npz(path, frames=self.frames(), meta=np.array(json.dumps(self.meta)))
 
 
 @dataclass

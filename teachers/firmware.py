@@ -5,8 +5,9 @@
 
 API mode: the core's own headers are the interface (preprocessed into the cdef), the core's
 sources (the list in firmware/core/sources.mk) are compiled with the firmware's strict flags
-(-std=c99 -Wall -Wextra -Wpedantic -Wconversion -Werror) into objects that are linked into the
-module; only cffi's generated wrapper is compiled with the compiler's defaults.
+(firmware/Makefile STRICT: -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Werror) into objects that
+are linked into the module; only cffi's generated wrapper is compiled with the compiler's defaults.
+The plumbing (flags, preprocessing, staged install) is sim.base.cbuild's.
 
 The module goes to build/py/<hash>/, where <hash> covers every core source, this file and the
 flags, so a changed source means a new build and stale builds are never loaded. Two processes
@@ -21,26 +22,20 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import importlib.util
-import os
-import re
-import shutil
-import subprocess
 import sys
 import sysconfig
-import tempfile
 from pathlib import Path
-from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parent.parent
+from sim.base import cbuild
+from sim.base.cbuild import BUILD, CC, BuildError, install, load_module
+from sim.base.paths import REPO_ROOT
+
+ROOT = REPO_ROOT
 CORE = ROOT / "firmware" / "core"
-# CPGWALK_PY_BUILD overrides where modules are built (tests use a private directory)
-BUILD = Path(os.environ.get("CPGWALK_PY_BUILD", str(ROOT / "build" / "py")))
-CC = os.environ.get("CC", "cc")
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror", "-O2", "-fPIC"]
+STRICT = [*cbuild.strict_flags(), "-O2", "-fPIC"]
 HEADERS = ["fix.h", "cpg_osc.h", "cpg_pattern.h", "cpg.h", "hdg.h"]
 Q27 = float(1 << 27)
 
@@ -73,17 +68,13 @@ int cpgpy_run(cpg_t *c, const int32_t *teach, const uint8_t *valid, uint32_t n_t
 """
 
 
-class BuildError(RuntimeError):
-    """The core did not compile (the message carries the compiler's output)."""
+__all__ = ["BUILD", "CC", "BuildError", "install", "load_module", "core_sources", "digest", "build", "load",
+           "compile_core", "core_cdef", "enum_names", "to_q27", "from_q27", "default_config", "run"]
 
 
 def core_sources() -> list[Path]:
     """The core's .c files, from CORE_SRCS in firmware/core/sources.mk (the single list)."""
-    text = (CORE / "sources.mk").read_text()
-    m = re.search(r"^CORE_SRCS\s*:?=\s*(.*)$", text, re.M)
-    if not m:
-        raise BuildError(f"{CORE / 'sources.mk'}: no CORE_SRCS line")
-    return [CORE / name for name in m.group(1).split()]
+    return [CORE / name for name in cbuild.make_list(CORE / "sources.mk", "CORE_SRCS")]
 
 
 def digest(defines: dict[str, int], extra_files: tuple[Path, ...] = ()) -> str:
@@ -97,71 +88,25 @@ def digest(defines: dict[str, int], extra_files: tuple[Path, ...] = ()) -> str:
     return h.hexdigest()[:16]
 
 
-def _run(cmd: list[str], cwd: Path | None = None) -> str:
-    r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=300)
-    if r.returncode != 0:
-        raise BuildError(f"{' '.join(cmd)} failed:\n{r.stdout}{r.stderr}")
-    return r.stdout
-
-
-def _cdef(tmp: Path, dflags: list[str]) -> str:
-    """The headers, preprocessed with an empty <stdint.h> (cffi knows the fixed-width types) and
-    with the compile-time checks dropped, plus every integer #define as an API-mode constant."""
-    fake = tmp / "fakeinc"
-    fake.mkdir()
-    (fake / "stdint.h").write_text("")
-    src = tmp / "all.h"
-    src.write_text("".join(f'#include "{n}"\n' for n in HEADERS))
-    text = _run([CC, "-E", "-P", "-nostdinc", "-I", str(fake), "-I", str(CORE), "-DFIX_PROTOTYPES_ONLY",
-                 "-DFIX_INLINE=", *dflags, str(src)])
-    text = "\n".join(line for line in text.splitlines() if "fix_arith_shift_check" not in line)
-    consts = []
-    for n in HEADERS:
-        for m in re.finditer(r"^#define[ \t]+((?:CPG|FIX|HDG)_[A-Z0-9_]+)[ \t]+(\S.*)$", (CORE / n).read_text(), re.M):
-            if "(" in m.group(1) or re.search(r"\b(static|inline)\b|\"", m.group(2)):
-                continue  # function-like or not an integer constant
-            consts.append(f"#define {m.group(1)} ...")
-    return text + "\n" + "\n".join(dict.fromkeys(consts)) + "\n" + HARNESS_CDEF
+def _cdef(tmp: Path, dflags: list[str], extra_headers: tuple[str, ...] = (),
+          extra_dirs: tuple[Path, ...] = ()) -> str:
+    """The headers (and extra_headers that build on them), preprocessed (sim.base.cbuild) with the
+    compile-time checks dropped, plus every integer #define as an API-mode constant, plus the harness."""
+    return cbuild.preprocessed_cdef([*HEADERS, *extra_headers], [CORE, *extra_dirs], tmp,
+                                    const_prefixes=("CPG_", "FIX_", "HDG_"),
+                                    cpp_flags=["-DFIX_PROTOTYPES_ONLY", "-DFIX_INLINE=", *dflags],
+                                    drop=("fix_arith_shift_check",)) + HARNESS_CDEF
 
 
 def compile_core(tmp: Path, dflags: list[str]) -> list[str]:
     """Compiles every core source with the strict flags into tmp; returns the object paths."""
-    objs = []
-    for src in core_sources():
-        obj = tmp / (src.stem + ".o")
-        _run([CC, *STRICT, *dflags, "-I", str(CORE), "-c", str(src), "-o", str(obj)])
-        objs.append(str(obj))
-    return objs
+    return cbuild.compile_objects(core_sources(), tmp, [*STRICT, *dflags], [CORE])
 
 
-def core_cdef(tmp: Path, dflags: list[str]) -> str:
+def core_cdef(tmp: Path, dflags: list[str], extra_headers: tuple[str, ...] = (),
+              extra_dirs: tuple[Path, ...] = ()) -> str:
     """The cffi cdef of the core API (see _cdef), without the harness."""
-    return _cdef(tmp, dflags).replace(HARNESS_CDEF, "")
-
-
-def install(tag: str, name: str, make: Any) -> Path:
-    """Builds once into build/py/<tag>/: make(tmpdir) returns the built extension file; the
-    result is staged and renamed into place atomically (a concurrent builder's copy wins or
-    loses whole)."""
-    final = BUILD / tag
-    if (final / ".complete").exists():
-        return final
-    BUILD.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{tag}-", dir=BUILD))
-    try:
-        out = Path(make(tmp))
-        stage = Path(tempfile.mkdtemp(prefix=f".{tag}-stage-", dir=BUILD))
-        shutil.copy2(out, stage / out.name)
-        (stage / ".complete").write_text(name + "\n")
-        try:
-            os.rename(stage, final)  # atomic; fails if another process got there first
-        except OSError:
-            shutil.rmtree(stage, ignore_errors=True)
-            if not (final / ".complete").exists():
-                raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return final
+    return _cdef(tmp, dflags, extra_headers, extra_dirs).replace(HARNESS_CDEF, "")
 
 
 def build(defines: dict[str, int] | None = None, quiet: bool = True) -> Path:
@@ -182,23 +127,6 @@ def build(defines: dict[str, int] | None = None, quiet: bool = True) -> Path:
         return ffi.compile(tmpdir=str(tmp), verbose=not quiet)
 
     return install(tag, name, make)
-
-
-def load_module(d: Path) -> tuple[Any, Any]:
-    """(ffi, lib) of the module installed in directory d (cached per directory)."""
-    key = str(d)
-    if key not in _loaded:
-        name = (d / ".complete").read_text().strip()
-        path = next(d.glob(f"{name}*.so"))
-        spec = importlib.util.spec_from_file_location(name, path)
-        assert spec and spec.loader
-        mod: ModuleType = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        _loaded[key] = (mod.ffi, mod.lib)  # type: ignore[attr-defined]
-    return _loaded[key]
-
-
-_loaded: dict[str, tuple[Any, Any]] = {}
 
 
 def load(defines: dict[str, int] | None = None) -> tuple[Any, Any]:

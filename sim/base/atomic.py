@@ -1,7 +1,12 @@
 """Atomic file output: write to a temporary file next to the target, then rename over it.
 
 A crash, a full disk or an exception half-way leaves the previous good file untouched (rename is
-atomic within one file system) and no stray temporary behind.
+atomic within one file system) and no stray temporary behind. The one implementation for the
+whole project (recordings, pictures, summaries, teachers, generated files).
+
+Temporary names are `.<target name>.<random>.<pid>.tmp` (with `keep_suffix`, the target's suffix
+follows, for writers that pick the format by extension such as matplotlib's savefig), so that
+hil/outputs.py can recognise and remove those a killed process left behind.
 """
 from __future__ import annotations
 
@@ -10,6 +15,7 @@ import os
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 
 def _umask() -> int:
@@ -19,14 +25,16 @@ def _umask() -> int:
 
 
 @contextlib.contextmanager
-def atomic_path(target: str | os.PathLike[str]) -> Iterator[Path]:
+def atomic_path(target: str | os.PathLike[str], *, keep_suffix: bool = False) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; on a clean exit rename it onto `target`.
 
     The caller writes the temporary file by name (e.g. matplotlib's savefig). The parent folder must
     exist. On an exception the temporary file is removed and the target is not touched.
+    keep_suffix: the temporary name ends in the target's suffix (`.png`), for format-by-name writers.
     """
     target = Path(target)
-    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    suffix = f".{os.getpid()}.tmp" + (target.suffix if keep_suffix else "")
+    fd, tmp_name = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=suffix)
     os.close(fd)
     tmp = Path(tmp_name)
     try:
@@ -53,3 +61,21 @@ def write_bytes(target: str | os.PathLike[str], data: bytes) -> None:
     """Write `data` to `target` atomically."""
     with atomic_path(target) as tmp:
         tmp.write_bytes(data)
+
+
+def save_figure(fig: Any, target: str | os.PathLike[str], **savefig: Any) -> Path:
+    """fig.savefig to `target` atomically (never a half-written picture over a good one)."""
+    target = Path(target)
+    with atomic_path(target, keep_suffix=True) as tmp:
+        fig.savefig(tmp, **savefig)
+    return target
+
+
+def save_npz(target: str | os.PathLike[str], **arrays: Any) -> Path:
+    """numpy.savez to `target` atomically (numpy imported here only when called)."""
+    import numpy as np
+    target = Path(target)
+    with atomic_path(target) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+    return target

@@ -10,13 +10,12 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 from pathlib import Path
 
 from tqdm import tqdm
 
+from sim.base import atomic
 from sim.base.robot import SIMSPARK_CYCLE_S
 
 from .client import DEFAULT_HOST, DEFAULT_PORT, SimSparkError
@@ -103,11 +102,10 @@ def _plot(path: Path, log: list[tuple[float, float, float]], joint: str) -> None
     ax.grid(alpha=0.3)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)   # never a half-written picture over a good one
+    try:
+        atomic.save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 if __name__ == "__main__":

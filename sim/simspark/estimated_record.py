@@ -30,13 +30,12 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
+from sim.base import atomic
 from sim.model import DEFAULT_MODEL, Model, load_model
 from sim.options import WorldOptions
 from sim.world import FIELDS, frame_layout
@@ -338,16 +337,4 @@ class EstimatedRecorder:
             raise ValueError("EstimatedRecorder.save: nothing recorded")
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}-", suffix=".npz")
-        os.close(fd)
-        try:
-            with open(tmp, "wb") as f:
-                np.savez(f, frames=self.frames(), meta=np.array(json.dumps(self.meta())))
-            mask = os.umask(0)
-            os.umask(mask)
-            os.chmod(tmp, 0o666 & ~mask)
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        return path
+        return atomic.save_npz(path, frames=self.frames(), meta=np.array(json.dumps(self.meta())))

@@ -9,15 +9,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from sim.base import atomic
 from sim.base.robot import SIMSPARK_CYCLE_S
 from sim.trajectory import read_trajectory
 
@@ -107,11 +106,10 @@ def plot(res: PoseCheck, path: Path) -> None:
     fig.suptitle(res.summary(), fontsize=8)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    fig.savefig(tmp)
-    plt.close(fig)
-    os.replace(tmp, path)
+    try:
+        atomic.save_figure(fig, path)
+    finally:
+        plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,8 +3,9 @@ tests use the same single lists as firmware/Makefile."""
 from __future__ import annotations
 
 import pathlib
-import re
 import subprocess
+
+from sim.base.cbuild import make_list
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 FW = ROOT / "firmware"
@@ -13,11 +14,7 @@ FW_BIN = ROOT / "build" / "firmware" / "host" / "cpgwalk-fw"
 
 def source_list(part: str, var: str) -> list[pathlib.Path]:
     """The files of `var` in firmware/<part>/sources.mk, as paths."""
-    mk = FW / part / "sources.mk"
-    m = re.search(rf"^{var}\s*:?=\s*(.+)$", mk.read_text(), re.M)
-    if not m:
-        raise RuntimeError(f"{mk}: no {var} line")
-    return [FW / part / s for s in m.group(1).split()]
+    return [FW / part / s for s in make_list(FW / part / "sources.mk", var)]
 
 
 def build_firmware() -> pathlib.Path:

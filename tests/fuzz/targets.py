@@ -17,12 +17,13 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim.base.cbuild import strict_flags
 from tests.bus.build_util import FW, ROOT, source_list
 
 HERE = Path(__file__).resolve().parent
 BUILD = ROOT / "build" / "fuzz"
 CFLAGS = ["-g", "-O1", "-fno-omit-frame-pointer", "-fsanitize=fuzzer,address,undefined",
-          "-fno-sanitize-recover=all", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror"]
+          "-fno-sanitize-recover=all", *strict_flags()]
 INCLUDES = [FW / d for d in ("core", "proto", "port", "app", "port/host")] + [HERE]
 SEED = 1  # the fixed seed of the bounded runs
 

@@ -4,7 +4,7 @@ fixed-point core into one cffi module, so a test can drive both from one ffi:
     from tests.reference.ref_model import load_ref
     ffi, lib = load_ref()        # lib.cpg_* (fixed point) and lib.cpgref_* (double)
 
-The core is compiled exactly as in teachers.firmware (strict C99 flags); the reference with
+The core is compiled exactly as in teachers.firmware (strict C99 flags, sim.base.cbuild); the reference with
 g++ -std=c++17 -O2 against Eigen 3 (Debian: libeigen3-dev).
 """
 from __future__ import annotations
@@ -18,26 +18,6 @@ from teachers import firmware as fw
 
 HERE = Path(__file__).resolve().parent
 EIGEN = Path("/usr/include/eigen3")
-REF_CDEF = """
-typedef struct cpgref cpgref_t;
-typedef struct {
-    int mode, stage, teacher_needed;
-    double period;
-    double h, k, err, omega;
-    uint32_t cycles;
-} cpgref_status_t;
-cpgref_t *cpgref_create(const cpg_config_t *cfg);
-void cpgref_destroy(cpgref_t *m);
-void cpgref_learn(cpgref_t *m);
-int cpgref_free_run(cpgref_t *m);
-int cpgref_tick(cpgref_t *m, const double *teach, double *out);
-int cpgref_run(cpgref_t *m, const double *teach, uint32_t n_ticks, int teacher_off_when_free,
-               double *out, uint8_t *mode);
-int cpgref_import(cpgref_t *m, const cpg_params_t *p);
-void cpgref_status(const cpgref_t *m, cpgref_status_t *s);
-"""
-
-
 def build_ref(quiet: bool = True) -> Path:
     import cffi
 
@@ -50,7 +30,8 @@ def build_ref(quiet: bool = True) -> Path:
     def make(tmp: Path) -> str:
         objs = fw.compile_core(tmp, [])
         ffi = cffi.FFI()
-        ffi.cdef(fw.core_cdef(tmp, []) + REF_CDEF + fw.HARNESS_CDEF)
+        # the core's headers and cpg_ref.h through the preprocessor: no declaration copied by hand
+        ffi.cdef(fw.core_cdef(tmp, [], ("cpg_ref.h",), (HERE,)) + fw.HARNESS_CDEF)
         ffi.set_source(name, '#include "cpg_ref.h"\n' + fw.HARNESS, source_extension=".cpp",
                        sources=[str(HERE / "cpg_ref.cpp")],
                        include_dirs=[str(fw.CORE), str(HERE), str(EIGEN)], extra_objects=objs,

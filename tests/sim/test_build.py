@@ -6,6 +6,7 @@ import sys
 from pathlib import Path
 
 from sim import _build
+from sim.base.cbuild import strict_flags
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -18,8 +19,7 @@ def test_ode_is_double_precision() -> None:
 
 
 def test_c_layer_compiles_with_strict_flags(tmp_path: Path) -> None:
-    out = subprocess.run(["gcc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror",
-                          "-c", str(_build.CSRC / "simcore.c"), "-o", str(tmp_path / "simcore.o")],
+    out = subprocess.run(["gcc", *strict_flags(), "-c", str(_build.CSRC / "simcore.c"), "-o", str(tmp_path / "simcore.o")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
 
