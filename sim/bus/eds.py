@@ -27,7 +27,7 @@ from typing import Any, Iterable, Optional
 
 import cantools
 
-from sim.bus.protocol import DBC_PATH, REPO_ROOT
+from sim.base.paths import DBC_PATH, REPO_ROOT
 
 EDS_DIR = REPO_ROOT / "firmware" / "proto"
 DRIVE_EDS = EDS_DIR / "cpgwalk_drive.eds"

@@ -21,8 +21,8 @@ from typing import Any, Mapping
 import can
 import cantools
 
-REPO_ROOT = pathlib.Path(__file__).resolve().parents[2]
-DBC_PATH = REPO_ROOT / "firmware" / "proto" / "cpgwalk.dbc"
+from sim.base.paths import DBC_PATH
+
 
 # CiA 301 predefined connection set: COB-ID = function code + node id
 FC_NMT = 0x000

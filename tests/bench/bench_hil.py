@@ -31,7 +31,7 @@ WALK_REL = "sim/examples/example_walk6.csv"
 def main() -> int:
     from hil.firmware import FW_BIN
     from hil.run import RunConfig, run_hil
-    from sim.bus.protocol import REPO_ROOT
+    from sim.base.paths import REPO_ROOT
     if not FW_BIN.exists():
         print(f"bench_hil: {FW_BIN} not built", file=sys.stderr)
         return 1

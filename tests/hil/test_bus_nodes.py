@@ -17,7 +17,8 @@ from sim.bus import buslog
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import LockstepDriver, PeerLost
 from sim.bus.nodes import BusNodes, NmtState
-from sim.bus.protocol import REPO_ROOT, FrameError, Protocol, ProtocolError, sync_delta, sync_next
+from sim.base.paths import REPO_ROOT
+from sim.bus.protocol import FrameError, Protocol, ProtocolError, sync_delta, sync_next
 from tests.hil.fakectrl import FakeController, target_of
 
 _chan = itertools.count()

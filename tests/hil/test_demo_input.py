@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
 WALK6 = REPO_ROOT / "teachers" / "walk6.csv"
 

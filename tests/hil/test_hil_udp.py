@@ -17,7 +17,7 @@ import pytest
 
 from hil.firmware import FW_BIN
 from hil.run import RunConfig, RunResult, run_hil
-from sim.bus.protocol import DBC_PATH, REPO_ROOT
+from sim.base.paths import DBC_PATH, REPO_ROOT
 from sim.record import load_recording
 
 pytestmark = pytest.mark.skipif(not FW_BIN.exists(), reason=f"{FW_BIN} not built (make -C firmware)")

@@ -12,7 +12,7 @@ import pytest
 
 from hil.firmware import FW_BIN
 from hil.run import RunConfig, run_hil
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
 WALK = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
 

@@ -22,7 +22,7 @@ import pytest
 
 from hil.firmware import FW_BIN, ERROR_PREFIX, Firmware
 from hil.run import RunConfig, run_hil
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
 pytestmark = pytest.mark.skipif(not FW_BIN.exists(), reason=f"{FW_BIN} not built (make -C firmware)")
 

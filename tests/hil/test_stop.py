@@ -23,7 +23,8 @@ import pytest
 
 from hil.firmware import FW_BIN
 from hil.run import RunConfig, RunResult, run_hil
-from sim.bus.protocol import CMD_HOLD, CMD_LEARN, CMD_STOP, DBC_PATH, REPO_ROOT, Protocol
+from sim.base.paths import DBC_PATH, REPO_ROOT
+from sim.bus.protocol import CMD_HOLD, CMD_LEARN, CMD_STOP, Protocol
 
 pytestmark = [pytest.mark.skipif(not FW_BIN.exists(), reason=f"{FW_BIN} not built (make -C firmware)"),
               pytest.mark.slow]

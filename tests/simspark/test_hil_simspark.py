@@ -21,7 +21,7 @@ import pytest
 
 from hil.firmware import FW_BIN
 from hil.run import RunConfig, RunResult, run_hil
-from sim.bus.protocol import DBC_PATH, REPO_ROOT
+from sim.base.paths import DBC_PATH, REPO_ROOT
 from sim.options import WorldOptions
 from sim.record import load_recording
 from sim.world import SimulationError
