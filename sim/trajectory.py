@@ -1,30 +1,26 @@
-"""Joint-trajectory CSV files (the teacher format of teachers/README.md), read here on their own so
-that sim/ does not depend on teachers/:
+"""Joint trajectories for open-loop playback, read from teacher-format CSV files (teachers/README.md):
 
-    # comment or `# key: value` lines (e.g. `# period: 0.24`) anywhere before the data
+    # comment or `# key: value` lines (e.g. `# period: 0.24`) before the header
     t,rlj3,rlj4,rlj5,llj3,llj4,llj5
     0.00,0.10,-0.30,0.20,...
 
-Time in s, strictly increasing, in the first column, named `t`, `time` or `time_s` (TIME_COLUMNS;
-teachers.teacher_file takes the same names); angles in rad; columns named with the SimSpark joint
-names, any subset of the 22 joints (the others are held at 0). Errors are one line: `FILE:LINE: what`.
-
-This is a second, smaller reader beside teachers.teacher_file (which adds the teacher rules:
-uniform step, period, joint limits, metadata), kept because sim/ sits below teachers/ and must not
-import it; the two share TIME_COLUMNS, and tests/sim/test_trajectory.py reads files both accept.
+Read by the one reader of the format, sim.base.teacher_file.read_table: its syntax (time in s,
+strictly increasing, in the first column named `t`, `time` or `time_s`; angles in rad; columns named
+with the SimSpark joint names, any subset of the 22 joints, the others held at 0) without the
+teacher rules (uniform step, limits, period), so any sampled trajectory replays. Errors are one
+line: `FILE:LINE: what`.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Sequence
 
 import numpy as np
 
+from sim.base.teacher_file import TIME_COLUMNS, TeacherFileError, read_table  # noqa: F401  (TIME_COLUMNS: the names users write)
 
-# names of the time column users write (seconds in every case); the writers write "t"
-TIME_COLUMNS = ("t", "time", "time_s")
+
 
 
 class TrajectoryError(ValueError):
@@ -97,67 +93,14 @@ def ramp_amplitude(targets: np.ndarray, offsets: np.ndarray, times: np.ndarray, 
 
 
 def read_trajectory(path: str | Path, known_joints: Sequence[str] | None = None) -> Trajectory:
-    path = Path(path)
+    """The file's joints, times and angles (sim.base.teacher_file.read_table); TrajectoryError (one
+    line) on any problem, also for a joint not in known_joints (e.g. the world's)."""
     try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise TrajectoryError(f"{path}: cannot read: {e.strerror}") from None
-    except UnicodeDecodeError:
-        raise TrajectoryError(f"{path}: not UTF-8 text") from None
-    meta: dict[str, str] = {}
-    header: list[str] | None = None
-    rows: list[list[float]] = []
-    for no, raw in enumerate(text.splitlines(), 1):
-        line = raw.strip()
-        if not line:
-            continue
-        if line.startswith("#"):
-            body = line[1:].strip()
-            if ":" in body and header is None:
-                k, v = body.split(":", 1)
-                if k.strip() and " " not in k.strip():
-                    meta[k.strip()] = v.strip()
-            continue
-        cells = [c.strip() for c in line.split(",")]
-        if header is None:
-            if not cells or cells[0] not in TIME_COLUMNS:
-                raise TrajectoryError(f"{path}:{no}: header must start with the time column "
-                                      f"({', '.join(repr(c) for c in TIME_COLUMNS)}), got {cells[0]!r}")
-            names = cells[1:]
-            if not names:
-                raise TrajectoryError(f"{path}:{no}: header names no joint")
-            for n in names:
-                if known_joints is not None and n not in known_joints:
-                    raise TrajectoryError(f"{path}:{no}: unknown joint {n!r}")
-            dup = {n for n in names if names.count(n) > 1}
-            if dup:
-                raise TrajectoryError(f"{path}:{no}: duplicate column {sorted(dup)[0]!r}")
-            header = cells
-            continue
-        if len(cells) != len(header):
-            raise TrajectoryError(f"{path}:{no}: {len(cells)} values, header has {len(header)} columns")
-        try:
-            vals = [float(c) for c in cells]
-        except ValueError:
-            bad = next(c for c in cells if not _is_float(c))
-            raise TrajectoryError(f"{path}:{no}: not a number: {bad!r}") from None
-        for c, v in zip(header, vals):
-            if not math.isfinite(v):
-                raise TrajectoryError(f"{path}:{no}: {c} is not finite ({v})")
-        if rows and not vals[0] > rows[-1][0]:
-            raise TrajectoryError(f"{path}:{no}: time {vals[0]} does not increase (previous {rows[-1][0]})")
-        rows.append(vals)
-    if header is None:
-        raise TrajectoryError(f"{path}: no header line 't,<joint names...>'")
-    if len(rows) < 2:
-        raise TrajectoryError(f"{path}: needs at least 2 samples, has {len(rows)}")
-    a = np.array(rows)
-    return Trajectory(tuple(header[1:]), a[:, 0].copy(), a[:, 1:].copy(), meta, str(path))
-
-
-def _is_float(c: str) -> bool:
-    try:
-        float(c)
-        return True
-    except ValueError:
-        return False
+        tab = read_table(path)
+    except TeacherFileError as e:
+        raise TrajectoryError(str(e)) from None
+    if known_joints is not None:
+        for n in tab.joints:
+            if n not in known_joints:
+                raise TrajectoryError(f"{path}:{tab.header_line}: joint {n!r} is not one of {' '.join(known_joints)}")
+    return Trajectory(tab.joints, tab.t, tab.q, {k: v for k, v in tab.metadata.items()}, str(path))

@@ -3,7 +3,7 @@
 Every import statement of the Python packages (also those inside functions) is parsed with ast and
 its target ranked: sim.base 0, the rest of sim 1, teachers 2, hil 3. A module may import its own
 rank or a lower one. sim.base imports nothing of the project outside sim.base and, at import time,
-no third-party package (so the base layer costs nothing to import and cannot pull a layer in).
+no third-party package but numpy (the teacher file's arrays), so it cannot pull a layer in.
 """
 from __future__ import annotations
 
@@ -81,15 +81,15 @@ def test_imports_only_go_down() -> None:
     assert not bad, "imports that go up:\n" + "\n".join(bad)
 
 
-def test_the_base_layer_imports_only_the_standard_library_at_import_time() -> None:
-    stdlib = set(sys.stdlib_module_names) | {"__future__"}
+def test_the_base_layer_imports_only_the_standard_library_and_numpy_at_import_time() -> None:
+    stdlib = set(sys.stdlib_module_names) | {"__future__", "numpy"}
     bad = []
     for f in sorted((ROOT / "sim" / "base").rglob("*.py")):
         for mod, line, top in _imports(f):
             top_name = mod.split(".")[0]
             if top and top_name not in stdlib and _rank(mod) != 0:
                 bad.append(f"{f.relative_to(ROOT)}:{line}: {mod}")
-    assert not bad, "sim.base imports beyond the standard library at import time:\n" + "\n".join(bad)
+    assert not bad, "sim.base imports beyond the standard library and numpy at import time:\n" + "\n".join(bad)
 
 
 def test_the_checker_sees_an_upward_import(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -1,4 +1,4 @@
-"""The trajectory CSV reader (teacher format) and open-loop playback."""
+"""The trajectory reader (the teacher format's one reader without the teacher rules) and open-loop playback."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -31,22 +31,35 @@ def test_reads_comments_header_and_rows(tmp_path: Path) -> None:
     np.testing.assert_allclose(tr.sample(np.array([0.4]), loop=False), [[0.2, -0.2]])
 
 
-@pytest.mark.parametrize("text, msg", [
-    ("x,rlj3\n0,1\n1,2\n", r"traj\.csv:1: header must start with the time column \('t', 'time', 'time_s'\), got 'x'"),
-    ("t,rlj9\n0,1\n1,2\n", r"traj\.csv:1: unknown joint 'rlj9'"),
-    ("t,rlj3,rlj3\n0,1,1\n1,2,2\n", r"traj\.csv:1: duplicate column 'rlj3'"),
-    ("t,rlj3\n0,1\n1\n", r"traj\.csv:3: 1 values, header has 2 columns"),
-    ("t,rlj3\n0,1\n1,abc\n", r"traj\.csv:3: not a number: 'abc'"),
-    ("t,rlj3\n0,1\n1,nan\n", r"traj\.csv:3: rlj3 is not finite"),
-    ("t,rlj3\n0,1\n0,2\n", r"traj\.csv:3: time 0.0 does not increase"),
-    ("# only comments\n", r"traj\.csv: no header line"),
-    ("t,rlj3\n0,1\n", r"traj\.csv: needs at least 2 samples"),
+@pytest.mark.parametrize("text, msg", [   # the messages of the one reader, sim.base.teacher_file
+    ("x,rlj3\n0,1\n1,2\n", r"traj\.csv:1: the first column must be the time 't' \(or 'time', 'time_s'\), not 'x'"),
+    ("t,rlj9\n0,1\n1,2\n", r"traj\.csv:1: unknown joint 'rlj9' in column 2"),
+    ("t,hj1\n0,1\n1,2\n", r"traj\.csv:1: joint 'hj1' is not one of rlj3 llj3"),
+    ("t,rlj3,rlj3\n0,1,1\n1,2,2\n", r"traj\.csv:1: joint 'rlj3' named twice \(columns 2 and 3\)"),
+    ("t,rlj3\n0,1\n1\n", r"traj\.csv:3: missing column: 1 values for 2 columns \(no rlj3\)"),
+    ("t,rlj3\n0,1\n1,abc\n", r"traj\.csv:3: rlj3: 'abc' is not a number"),
+    ("t,rlj3\n0,1\n1,nan\n", r"traj\.csv:3: rlj3 is NaN"),
+    ("t,rlj3\n0,1\n0,2\n", r"traj\.csv:3: time does not increase: t = 0 s after t = 0 s"),
+    ("# only comments\n", r"traj\.csv:1: no header row"),
+    ("t,rlj3\n0,1\n", r"traj\.csv:2: too short: 1 data row\(s\); a trajectory needs at least 2"),
+    ("# format: cpgwalk-teacher 9\nt,rlj3\n0,1\n1,2\n", r"traj\.csv:1: unknown format 'cpgwalk-teacher 9'"),
 ])
 def test_bad_files_give_one_line_with_the_line_number(tmp_path: Path, text: str, msg: str) -> None:
     p = _write(tmp_path, text)
     with pytest.raises(TrajectoryError, match=msg) as e:
         read_trajectory(p, ["rlj3", "llj3"])
     assert "\n" not in str(e.value)
+
+
+def test_no_teacher_rules_for_a_trajectory(tmp_path: Path) -> None:
+    """A non-uniform step, a value beyond a joint's limit (the world clamps targets), no period, no
+    source: a trajectory replays what a teacher file may not be."""
+    p = _write(tmp_path, "t,rlj3\n0,0.1\n0.1,5.0\n0.35,0.2\n")
+    tr = read_trajectory(p, ["rlj3"])
+    assert tr.t.tolist() == [0, 0.1, 0.35] and tr.q[:, 0].tolist() == [0.1, 5.0, 0.2]
+    from teachers.teacher_file import TeacherFileError, read_teacher
+    with pytest.raises(TeacherFileError, match="outside the joint.s limits"):
+        read_teacher(p)
 
 
 @pytest.mark.parametrize("name", ["t", "time", "time_s"])

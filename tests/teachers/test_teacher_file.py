@@ -415,7 +415,7 @@ def test_a_file_past_the_size_bound_is_refused_before_it_is_read(tmp_path: Path)
 
 
 def test_too_many_rows_is_refused_at_the_row_past_the_bound(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    import teachers.teacher_file as tf
+    import sim.base.teacher_file as tf   # the reader itself (teachers.teacher_file wraps it)
     monkeypatch.setattr(tf, "MAX_ROWS", 60)
     expect_error(tmp_path, text(), TeacherFormatError, FIRST_ROW_LINE + 60, "more than 60 data rows")
 
@@ -427,7 +427,7 @@ def test_rows_are_parsed_into_arrays_not_python_lists() -> None:
     per row, as before, is about 150 bytes a row before the array is even made."""
     import tracemalloc
 
-    import teachers.teacher_file as tf
+    import sim.base.teacher_file as tf
     n, dt = 200_000, PERIOD / 25
     lines = (f"{k * dt:.6f},{0.3 + 0.2 * math.sin(2 * math.pi * k / 25):.6f},-0.8" for k in range(n))
     tracemalloc.start()
