@@ -23,10 +23,8 @@ import signal
 import sys
 from pathlib import Path
 
-import can
-
-from hil import signals
-from hil.firmware import FW_BIN, FirmwareError
+from hil import exits, signals
+from hil.firmware import FW_BIN
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
 from hil.server_opts import add_server_arguments, enter_server_namespace, run_fields
@@ -184,20 +182,16 @@ def _main(a: argparse.Namespace) -> int:
                     server_mode=a.server_mode, blend_in_s=a.blend, extra=extra, **run_fields(a))
     try:
         res = run_hil(cfg)
-    except FirmwareError as e:
-        print(f"hil: error: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, OSError, RuntimeError, can.CanError) as e:
-        # teacher file errors (one line, FILE:LINE: ...), bus selection, bad options
-        print(f"hil: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return 2
+    except exits.setup_errors() as e:
+        # teacher file errors (one line, FILE:LINE: ...), the firmware, bus selection, bad options
+        return exits.refuse("hil", e)
     for line in res.lines:
         if line.startswith("hil: error:"):
             continue
         print(line)
     if not res.ok:
         print(f"hil: error: {res.error}", file=sys.stderr)
-        return signals.exit_status(res.interrupted) if res.interrupted is not None else 1
+        return signals.exit_status(res.interrupted) if res.interrupted is not None else exits.FAILED
     late = signals.pending()
     if late is not None:   # it came while the outputs were written: they are complete
         print(f"hil: interrupted by {signals.signal_name(late)} after the run had completed", file=sys.stderr)

@@ -828,9 +828,7 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
 
 
 def main(args: argparse.Namespace, acceptance: bool = False) -> int:
-    import can
-    from hil.firmware import FirmwareError
-    from teachers.teacher_file import TeacherFileError
+    from hil import exits
     teacher = args.teacher or default_teacher()
     if not (args.walk_m > 0 and 0 < args.walk_s <= 3600 and args.starts >= 0 and args.settle >= 0):
         print("hil demo: error: --walk-m > 0, --walk-s in (0, 3600], --starts >= 0, --settle >= 0", file=sys.stderr)
@@ -870,16 +868,9 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
               f"{o.out} (an interrupted run: firmware.log, bus.log.failed, summary.json); no {'acceptance' if acceptance else 'demo'}.json",
               file=sys.stderr)
         return signals.exit_status(signum)
-    except TeacherFileError as e:
-        print(f"hil demo: error: {e}", file=sys.stderr)
-        return 2
-    except DemoError as e:
+    except DemoError as e:   # a stage that ran and failed (1), or refused its input (2)
         print(f"hil demo: error: {e}", file=sys.stderr)
         return e.code
-    except FirmwareError as e:
-        print(f"hil demo: error: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, OSError, RuntimeError, can.CanError) as e:
-        print(f"hil demo: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return 1
+    except exits.setup_errors() as e:   # the teacher file, the firmware, the bus: hil/exits.py's rule
+        return exits.refuse("hil demo", e)
     return rc

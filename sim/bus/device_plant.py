@@ -49,9 +49,9 @@ class Device(TypingProtocol):
     """sim.simspark.device.NaoDevice (SimSparkDevice, OdeDevice)."""
     joint_names: tuple[str, ...]
 
-    def start(self) -> Any: ...
+    def start(self) -> DeviceFrame: ...
     def set_targets(self, targets: Mapping[str, float]) -> None: ...
-    def step(self) -> Any: ...
+    def step(self) -> DeviceFrame: ...
     def close(self) -> None: ...
 
 
@@ -81,7 +81,7 @@ class DevicePlant:
         self.joint_names = names
         self.n_joints = len(names)
         self.on_frame = on_frame       # called with (device frame, run time) after every step
-        self._frame: Any = None
+        self._frame: Optional[DeviceFrame] = None
         self._t0 = 0.0
         self._c0 = 0
         self.cycle_s = SIMSPARK_CYCLE_S  # s per device cycle (frames that carry a cycle count)

@@ -7,7 +7,7 @@ import pytest
 
 from sim.simspark.client import ServerTimeout, SimSparkClient
 from sim.simspark.perception import decode_message
-from tests.simspark.recordings import he1_trace, recorded_messages, sync_transcript
+from tests.simspark.recordings import RECORDINGS, he1_trace, recorded_messages, sync_transcript
 
 
 def _hj1_deg(p) -> float:  # noqa: ANN001
@@ -55,7 +55,7 @@ def test_joint_model_reproduces_the_recorded_velocity_command(fake_server) -> No
 
 
 def test_velocity_clamp_matches_the_recording(fake_server) -> None:  # noqa: ANN001
-    text = (recorded_messages() and he1_trace.__globals__["RECORDINGS"] / "messages_realtime.txt").read_text()
+    text = (recorded_messages() and RECORDINGS / "messages_realtime.txt").read_text()
     rec = [float(v) for v in re.search(r"\(he1 -100\) for 12 cycles, hj1: \[([^\]]*)\]", text).group(1).split(",")]
     rec_step = (rec[-1] - rec[0]) / (len(rec) - 1)               # -7.027 deg per cycle on the live server
     fs = fake_server(mode="sync")
