@@ -2,7 +2,7 @@
  * proto.h - the cpgwalk CAN protocol: identifiers, node table and the frame codec.
  *
  * The one description of the protocol is cpgwalk.dbc next to this file; this codec is written
- * by hand against it and tests/bus/test_codec.py proves, message by message and over random and
+ * by hand against it and tests/fwbus/test_codec.py proves, message by message and over random and
  * edge signal values, that it encodes and decodes exactly as cantools does with that DBC.
  *
  * Layout: CANopen CiA 301 predefined connection set, CiA 402 cyclic synchronous position (CSP).

@@ -9,7 +9,7 @@ typedef struct {
 
 /* The SimSpark type-0 NAO's hinge limits in 1e-4 rad, from the one joint table sim/base/robot.py
  * via the generated proto_robot.h (python -m sim.base.gen_c). They equal the [min, max] of
- * SERVO_CMD_*.target and CTRL_TEACH.teach_* in cpgwalk.dbc (tests/bus/test_codec.py checks). */
+ * SERVO_CMD_*.target and CTRL_TEACH.teach_* in cpgwalk.dbc (tests/fwbus/test_codec.py checks). */
 static const proto_joint_t proto_joints[PROTO_N_SERVOS] = PROTO_JOINT_TABLE_INIT;
 
 const char *proto_joint_name(unsigned joint)

@@ -13,15 +13,15 @@ import sys
 
 from firmware.proto import busload
 from tests.bench.common import report
-from tests.bus import rtt
-from tests.bus.build_util import ROOT
+from tests.fwbus import rtt
+from tests.fwbus.build_util import ROOT
 
 
 def realtime_lateness(ticks: int) -> dict[str, int]:
     """cpgwalk-fw in real time (20 ms, SYNC producer) on the UDP bus for `ticks` ticks: the worst
     lateness of a tick after its absolute deadline, and the deadlines missed, from its summary."""
-    from tests.bus.build_util import build_firmware
-    from tests.bus.fwproc import firmware, fresh_port
+    from tests.fwbus.build_util import build_firmware
+    from tests.fwbus.fwproc import firmware, fresh_port
 
     build_firmware()
     with firmware("--bus", "udp", "--port", str(fresh_port()), "--ticks", str(ticks), "--learn") as fw:
@@ -48,7 +48,7 @@ def main() -> int:
     from tests.guest import GuestError, run_on_vcan, venv_env
 
     try:
-        g = run_on_vcan([str(ROOT / ".venv" / "bin" / "python"), "-m", "tests.bus.rtt", "--bus", "socketcan",
+        g = run_on_vcan([str(ROOT / ".venv" / "bin" / "python"), "-m", "tests.fwbus.rtt", "--bus", "socketcan",
                          "--ticks", "300", "--json"], timeout=400, cwd=ROOT, env=venv_env())
     except GuestError as exc:
         print(f"bench: vcan round trip not measured: {exc}", file=sys.stderr)

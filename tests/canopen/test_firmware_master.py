@@ -25,9 +25,9 @@ from canopen.sdo import SdoAbortedError
 from sim.bus.cia402 import Drive402
 from sim.bus.eds import DRIVE_EDS
 from sim.bus.udp_loopback import LoopbackUdpBus
-from tests.bus.build_util import build_firmware
-from tests.bus.fwproc import FwProc, fresh_port
-from tests.bus.loopback import DEFAULT_GROUP
+from tests.fwbus.build_util import build_firmware
+from tests.fwbus.fwproc import FwProc, fresh_port
+from tests.fwbus.loopback import DEFAULT_GROUP
 
 SENSORS = (23, 24, 25)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.bus.build_util import build_firmware
+from tests.fwbus.build_util import build_firmware
 from tests.firmware.learned_blob import firmware_blob
 from tests.firmware.test_cpg_import import _patterns_max, _phase, edit
 

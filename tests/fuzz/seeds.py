@@ -38,7 +38,7 @@ def _frame12(frame_id: int, data: bytes) -> bytes:
 
 
 def can_codec() -> dict[str, bytes]:
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
     db = dbc_map.load_db()
     out: dict[str, bytes] = {}
     for m in db.messages:
@@ -69,7 +69,7 @@ def udp_wire() -> dict[str, bytes]:
 
 
 def ctrl_app() -> dict[str, bytes]:
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
     from tests.firmware.walk_teacher import JOINTS, walk6
     db = dbc_map.load_db()
     slots = dbc_map.teach_slots(db)

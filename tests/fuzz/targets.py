@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from sim.base.cbuild import strict_flags
-from tests.bus.build_util import FW, ROOT, source_list
+from tests.fwbus.build_util import FW, ROOT, source_list
 
 HERE = Path(__file__).resolve().parent
 BUILD = ROOT / "build" / "fuzz"

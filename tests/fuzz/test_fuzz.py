@@ -77,7 +77,7 @@ def test_seeds_reach_the_decoders(tmp_path: Path) -> None:
     from sim.simspark.perception import decode_message
     from sim.simspark.sexp import FrameDecoder, parse
     from teachers.teacher_file import parse_teacher
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
 
     db = dbc_map.load_db()
     for p in TARGETS["can_codec"].corpus.glob("seed-*"):

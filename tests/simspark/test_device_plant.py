@@ -1,6 +1,6 @@
 """The same bus nodes and lockstep driver over either device (sim.bus.device_plant.DevicePlant):
 our ODE simulator (OdeDevice) and the bridge into the fake server (SimSparkDevice). A scripted
-controller (tests/hil/fakectrl.py, hand-written raw frames) sends targets; the expectations are the
+controller (tests/simbus/fakectrl.py, hand-written raw frames) sends targets; the expectations are the
 device's own readings (our simulator's angles, or the angles the fake server printed) and the
 controller's raw targets, not the plant's bookkeeping."""
 from __future__ import annotations
@@ -21,7 +21,7 @@ from sim.options import WorldOptions
 from sim.simspark.device import SimSparkDevice
 from sim.simspark.ode_device import OdeDevice
 from sim.world import World
-from tests.hil.fakectrl import FakeController, target_of
+from tests.simbus.fakectrl import FakeController, target_of
 from tests.simspark.bounded import run_bounded
 
 _chan = itertools.count()

@@ -2,7 +2,7 @@
 UDP wire format (firmware/port/host/udp_wire.c) into a cffi module (API mode, the firmware's strict flags) under build/py/ and loads it;
 the declarations come from the real headers through the preprocessor (sim.base.cbuild).
 
-`from tests.bus.codec_ffi import load; ffi, lib = load()`. The module's folder carries a hash of the
+`from tests.fwbus.codec_ffi import load; ffi, lib = load()`. The module's folder carries a hash of the
 sources and flags, so an edited source gives a fresh build and a stale one is never loaded.
 """
 from __future__ import annotations

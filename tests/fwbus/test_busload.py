@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from firmware.proto import busload
-from tests.bus.build_util import ROOT
+from tests.fwbus.build_util import ROOT
 
 
 def test_frame_bits_iso11898() -> None:

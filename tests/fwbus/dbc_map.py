@@ -1,5 +1,5 @@
 """Maps the DBC's messages and signals (cantools, raw values) to and from the C codec's
-proto_msg_t (through the cffi module of tests/bus/codec_ffi.py). Used by the codec tests."""
+proto_msg_t (through the cffi module of tests/fwbus/codec_ffi.py). Used by the codec tests."""
 from __future__ import annotations
 
 import pathlib

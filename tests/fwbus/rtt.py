@@ -1,7 +1,7 @@
 """Tick round trip and lockstep throughput of the firmware process against a Python peer:
-`python -m tests.bus.rtt [--bus udp|socketcan] [--ticks N]`.
+`python -m tests.fwbus.rtt [--bus udp|socketcan] [--ticks N]`.
 
-The peer (tests/bus/peer.py) plays the simulator side in lockstep without physics: it sends the 22
+The peer (tests/fwbus/peer.py) plays the simulator side in lockstep without physics: it sends the 22
 servo states, then SYNC(k), and waits for the controller's CTRL_STATUS(k). The round trip is SYNC
 sent -> CTRL_STATUS received (the controller's decode, CPG tick and 25 frames out, plus the
 transport both ways and python-can's receive path); the throughput is ticks per wall second of
@@ -16,10 +16,10 @@ import time
 
 import can
 
-from tests.bus.build_util import build_firmware
-from tests.bus.fwproc import firmware, fresh_port
-from tests.bus.loopback import DEFAULT_GROUP, udp_bus
-from tests.bus.peer import ID_SYNC, Peer, msg, next_counter, sine_teacher, teach_frames
+from tests.fwbus.build_util import build_firmware
+from tests.fwbus.fwproc import firmware, fresh_port
+from tests.fwbus.loopback import DEFAULT_GROUP, udp_bus
+from tests.fwbus.peer import ID_SYNC, Peer, msg, next_counter, sine_teacher, teach_frames
 
 TEACHER = sine_teacher({"rlj3": (3000, 2000), "rlj4": (-6000, 3000), "rlj5": (2000, 1500),
                         "llj3": (3000, -2000), "llj4": (-6000, -3000), "llj5": (2000, -1500)}, 13.0)
@@ -72,7 +72,7 @@ def measure(bus_kind: str = "udp", ticks: int = 500, iface: str = "vcan0") -> di
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tests.bus.rtt", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m tests.fwbus.rtt", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bus", choices=["udp", "socketcan"], default="udp")
     ap.add_argument("--channel", default="vcan0", help="SocketCAN interface (default vcan0)")

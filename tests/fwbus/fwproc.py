@@ -10,7 +10,7 @@ import subprocess
 import tempfile
 from typing import Iterator
 
-from tests.bus.build_util import FW_BIN
+from tests.fwbus.build_util import FW_BIN
 
 _ports = itertools.count((os.getpid() % 500) * 16 + 44000)
 

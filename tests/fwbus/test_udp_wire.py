@@ -12,8 +12,8 @@ from can.interfaces.udp_multicast.utils import pack_message, unpack_message
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.bus import dbc_map
-from tests.bus.codec_ffi import load
+from tests.fwbus import dbc_map
+from tests.fwbus.codec_ffi import load
 
 
 @pytest.fixture(scope="module")

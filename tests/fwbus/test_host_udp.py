@@ -1,5 +1,5 @@
 """The firmware host program (build/firmware/host/cpgwalk-fw) over python-can's udp_multicast bus
-on the loopback interface: a Python peer (tests/bus/peer.py) plays the simulator side."""
+on the loopback interface: a Python peer (tests/fwbus/peer.py) plays the simulator side."""
 from __future__ import annotations
 
 import random
@@ -12,11 +12,11 @@ import can
 import cantools
 import pytest
 
-from tests.bus import dbc_map
-from tests.bus.build_util import build_firmware, build_sanitized
-from tests.bus.fwproc import firmware, fresh_port
-from tests.bus.loopback import DEFAULT_GROUP, udp_bus
-from tests.bus.peer import JOINTS, Peer, msg, sine_teacher, teach_frames
+from tests.fwbus import dbc_map
+from tests.fwbus.build_util import build_firmware, build_sanitized
+from tests.fwbus.fwproc import firmware, fresh_port
+from tests.fwbus.loopback import DEFAULT_GROUP, udp_bus
+from tests.fwbus.peer import JOINTS, Peer, msg, sine_teacher, teach_frames
 
 DB = dbc_map.load_db()
 LIMITS = {n + 1: dbc_map.raw_range(DB.get_message_by_name(f"SERVO_CMD_{j.upper()}").get_signal_by_name("target"))
@@ -249,7 +249,7 @@ def test_lockstep_determinism_two_runs_identical_logs() -> None:
 
 
 def test_load_of_a_missing_slot_fails_is_counted_and_the_controller_goes_on(tmp_path: Any) -> None:
-    # (store after learning and load back: tests/bus/test_commands.py, which learns to the end)
+    # (store after learning and load back: tests/fwbus/test_commands.py, which learns to the end)
     peer, summ, err, rc = run_scenario(5, "--nv-dir", str(tmp_path), commands={2: [(5, 2)]})
     assert rc == 0 and summ["commands_failed"] == 1 and "cannot open" in err
     assert all((t.status[0] & 7) == 0 for t in peer.ticks) and not list(tmp_path.iterdir())

@@ -1,6 +1,6 @@
 """sim/bus: the protocol reader, the CANopen node logic and lockstep, on python-can's virtual bus
 (no firmware needed). Expectations come from CiA 301/402 behaviour, the simulator's model file,
-the firmware's own bus-load module and a hand-written fake controller (tests/hil/fakectrl.py)."""
+the firmware's own bus-load module and a hand-written fake controller (tests/simbus/fakectrl.py)."""
 from __future__ import annotations
 
 import itertools
@@ -19,7 +19,7 @@ from sim.bus.lockstep import LockstepDriver, PeerLost
 from sim.bus.nodes import BusNodes, NmtState
 from sim.base.paths import REPO_ROOT
 from sim.bus.protocol import FrameError, Protocol, ProtocolError, sync_delta, sync_next
-from tests.hil.fakectrl import FakeController, target_of
+from tests.simbus.fakectrl import FakeController, target_of
 
 _chan = itertools.count()
 

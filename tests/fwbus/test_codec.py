@@ -8,8 +8,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from tests.bus import dbc_map
-from tests.bus.codec_ffi import load
+from tests.fwbus import dbc_map
+from tests.fwbus.codec_ffi import load
 
 DB = dbc_map.load_db()
 MESSAGES = sorted(DB.messages, key=lambda m: m.frame_id)

@@ -1,5 +1,5 @@
 """The firmware host program over a real SocketCAN bus (vcan0), with python-can's socketcan
-interface playing the simulator side (tests/bus/socketcan_check.py).
+interface playing the simulator side (tests/fwbus/socketcan_check.py).
 
 This machine's kernel has no CAN: the native test is skipped here with that reason, and
 test_socketcan_in_guest runs the same check inside the QEMU guest of tests/guest (Debian's stock
@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from tests.bus import socketcan_check
-from tests.bus.build_util import ROOT, build_firmware
+from tests.fwbus import socketcan_check
+from tests.fwbus.build_util import ROOT, build_firmware
 from tests.guest import have_vcan, run_on_vcan, venv_env
 
 IFACE = "vcan0"
@@ -33,7 +33,7 @@ def test_socketcan_in_guest() -> None:
         pytest.skip("qemu-system-x86_64 missing (bash .ci/bootstrap.sh installs it)")
     build_firmware()  # on the host: the guest sees the same build/ directory
     t0 = time.monotonic()
-    r = run_on_vcan([str(ROOT / ".venv" / "bin" / "python"), "-m", "tests.bus.socketcan_check",
+    r = run_on_vcan([str(ROOT / ".venv" / "bin" / "python"), "-m", "tests.fwbus.socketcan_check",
                      "--channel", IFACE], timeout=400, cwd=ROOT, env=venv_env())
     print(f"guest run {time.monotonic() - t0:.1f} s (in guest: {getattr(r, 'in_guest', '?')})")
     assert r.returncode == 0, f"{r.stdout}\n{r.stderr}"

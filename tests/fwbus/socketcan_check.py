@@ -1,8 +1,8 @@
 """The firmware over a real SocketCAN interface, lockstep against the Python peer:
-`python -m tests.bus.socketcan_check [--channel vcan0]` (exit 0 when every check holds).
+`python -m tests.fwbus.socketcan_check [--channel vcan0]` (exit 0 when every check holds).
 
 A plain module rather than a pytest file so that it starts quickly inside the QEMU guest
-(tests/bus/test_host_socketcan.py runs it there, or natively where the kernel has CAN).
+(tests/fwbus/test_host_socketcan.py runs it there, or natively where the kernel has CAN).
 """
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import sys
 
 import can
 
-from tests.bus.build_util import build_firmware
-from tests.bus.fwproc import firmware
-from tests.bus.peer import Peer, sine_teacher
+from tests.fwbus.build_util import build_firmware
+from tests.fwbus.fwproc import firmware
+from tests.fwbus.peer import Peer, sine_teacher
 
 TEACHER = sine_teacher({"rlj3": (3000, 2000), "rlj4": (-6000, 3000), "rlj5": (2000, 1500),
                         "llj3": (3000, -2000), "llj4": (-6000, -3000), "llj5": (2000, -1500)}, 13.0)
@@ -51,7 +51,7 @@ def check(iface: str = "vcan0", n: int = 100) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tests.bus.socketcan_check", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m tests.fwbus.socketcan_check", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--channel", default="vcan0")
     ap.add_argument("--ticks", type=int, default=100)

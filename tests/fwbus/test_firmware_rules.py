@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from sim.base.cbuild import strict_flags
-from tests.bus.build_util import FW, source_list
+from tests.fwbus.build_util import FW, source_list
 
 STRICT = strict_flags()   # firmware/Makefile's one definition
 INCLUDES = [f"-I{FW / d}" for d in ("core", "proto", "port", "app", "port/host")]

@@ -1,5 +1,5 @@
 """The command policy against the real process: cpgwalk-fw in lockstep on the loopback UDP bus, the
-Python peer (tests/bus/peer.py) as the simulator side.
+Python peer (tests/fwbus/peer.py) as the simulator side.
 
 The expected answer of every (command, state) pair is read from the table in
 firmware/app/README.md, so the table an operator reads is the table tested; what the answer does
@@ -19,11 +19,11 @@ from typing import Any, Callable, Optional
 
 import pytest
 
-from tests.bus import dbc_map
-from tests.bus.build_util import ROOT, build_firmware
-from tests.bus.fwproc import firmware, fresh_port
-from tests.bus.loopback import DEFAULT_GROUP, udp_bus
-from tests.bus.peer import ID_CMD, Peer, Tick, msg, sine_teacher
+from tests.fwbus import dbc_map
+from tests.fwbus.build_util import ROOT, build_firmware
+from tests.fwbus.fwproc import firmware, fresh_port
+from tests.fwbus.loopback import DEFAULT_GROUP, udp_bus
+from tests.fwbus.peer import ID_CMD, Peer, Tick, msg, sine_teacher
 
 README = ROOT / "firmware" / "app" / "README.md"
 DB = dbc_map.load_db()

@@ -16,10 +16,10 @@ from typing import Any, Callable
 import pytest
 
 from teachers.heading import HeadingParams, HeadingReflex
-from tests.bus.build_util import FW_BIN, build_firmware
-from tests.bus.fwproc import firmware, fresh_port
-from tests.bus.loopback import DEFAULT_GROUP, udp_bus
-from tests.bus.peer import Peer, i16, msg, sine_teacher
+from tests.fwbus.build_util import FW_BIN, build_firmware
+from tests.fwbus.fwproc import firmware, fresh_port
+from tests.fwbus.loopback import DEFAULT_GROUP, udp_bus
+from tests.fwbus.peer import Peer, i16, msg, sine_teacher
 
 ID_GYRO = 0x197
 NODE_RLJ1, NODE_LLJ1 = 11, 17
