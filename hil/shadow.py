@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from hil.bustrace import BusTrace
+from sim.base.robot import SUBSTEP_US
 from sim.bus.protocol import CMD_FREE_RUN, CMD_LEARN, CMD_STOP, Protocol
 from teachers.trace import LearnTrace
 
@@ -50,7 +51,7 @@ def shadow(bt: BusTrace, joints: Sequence[str], rhythm: str, period: float, teac
     if lib.cpg_default_config(cfg, lib.CPG_LAYOUT_TWO_LAYER, m) != 0:
         raise RuntimeError("shadow: cpg_default_config failed")
     cfg.tick_us = int(round(bt.tick_s * 1e6))
-    cfg.substeps = cfg.tick_us // 1000
+    cfg.substeps = cfg.tick_us // SUBSTEP_US   # as ctrl_app.c: 1 ms oscillator steps
     cfg.rhythm_joint = list(joints).index(rhythm)
     lims = {j.name: (j.lo, j.hi) for j in proto.joints}
     raw_lo = [_raw(lims[j][0]) for j in joints]

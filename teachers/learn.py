@@ -38,6 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim.base import atomic
+from sim.base.robot import SUBSTEP_US, TICK_US
 from teachers.metrics import MIN_AMPLITUDE_RAD, amplitude, phase_drift, rms_percent, window_omegas
 from teachers.nao_joints import JOINTS
 from teachers.playback import LoopedTeacher
@@ -79,7 +80,7 @@ class LearnError(RuntimeError):
 
 @dataclass(frozen=True)
 class LearnOptions:
-    tick_ms: float = 20.0
+    tick_ms: float = TICK_US / 1000
     substeps: int | None = None  # None: 1 ms sub-steps
     max_learn_s: float = 120.0
     free_s: float = 60.0
@@ -135,7 +136,7 @@ class Controller:
         _check(lib.cpg_default_config(cfg, layout, n), "cpg_default_config")
         tick_us = int(round(opts.tick_ms * 1000))
         cfg.tick_us = tick_us
-        cfg.substeps = opts.substeps if opts.substeps is not None else max(1, tick_us // 1000)
+        cfg.substeps = opts.substeps if opts.substeps is not None else max(1, tick_us // SUBSTEP_US)
         if opts.harmonics is not None:
             cfg.n_harmonics = opts.harmonics
         cfg.rhythm_joint = rhythm
@@ -458,7 +459,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  epilog=__doc__.split("\n\n", 2)[2], formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("file", help="teacher CSV (teachers/README.md)")
     ap.add_argument("--out", default="out/learn", help="folder for the plots and summary.json (default out/learn)")
-    ap.add_argument("--tick-ms", type=_positive(float, "--tick-ms"), default=20.0, help="controller tick (default 20 ms)")
+    ap.add_argument("--tick-ms", type=_positive(float, "--tick-ms"), default=TICK_US / 1000, help=f"controller tick (default {TICK_US / 1000:g} ms)")
     ap.add_argument("--substeps", type=_positive(int, "--substeps"), default=None, help="oscillator steps per tick (default: 1 ms steps)")
     ap.add_argument("--max-learn-s", type=_positive(float, "--max-learn-s"), default=120.0, help="give up learning after this much simulated time (default 120 s)")
     ap.add_argument("--free-s", type=_positive(float, "--free-s"), default=60.0, help="free-running time after teacher-off (default 60 s)")

@@ -7,12 +7,13 @@ from typing import Any
 
 import numpy as np
 
+from sim.base.robot import CPG_JOINTS
 from teachers.firmware import default_config, run
 from teachers.nao_joints import JOINTS
 from tests.firmware.walk_teacher import walk6
 
 Q = 2**27
-FW_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")  # cpgwalk-fw's default --joints
+FW_JOINTS = CPG_JOINTS  # cpgwalk-fw's default --joints (sim/base/robot.py, via proto_robot.h)
 
 
 def firmware_blob(core: tuple[Any, Any], learn_ticks: int | None = None) -> bytes:
