@@ -109,13 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError) as e:
         print(f"make_model: {a.reference}: {e!r}", file=sys.stderr)
         return 2
-    if a.check:
-        same = a.out.exists() and a.out.read_text() == text
-        print(f"make_model: {a.out} {'matches' if same else 'DIFFERS from'} {a.reference}")
-        return 0 if same else 1
-    atomic.write_text(a.out, text)
-    print(f"make_model: wrote {a.out}")
-    return 0
+    return 0 if atomic.write_or_check(a.out, text, check=a.check, prog="make_model", how="python -m sim.make_model") else 1
 
 
 if __name__ == "__main__":

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -79,3 +80,19 @@ def save_npz(target: str | os.PathLike[str], **arrays: Any) -> Path:
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
     return target
+
+
+def write_or_check(target: str | os.PathLike[str], text: str, *, check: bool, prog: str, how: str) -> bool:
+    """A generated file: with `check`, whether the committed `target` is exactly `text` (a line on
+    stderr saying how to regenerate it when not); else write it atomically. Returns True when the
+    file is current (or was written)."""
+    target = Path(target)
+    if check:
+        if target.exists() and target.read_text() == text:
+            print(f"{prog}: {target} is current")
+            return True
+        print(f"{prog}: {target} is not current: run {how}", file=sys.stderr)
+        return False
+    write_text(target, text)
+    print(f"{prog}: wrote {target}")
+    return True

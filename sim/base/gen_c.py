@@ -73,14 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=HEADER, help=f"header to write (default {HEADER.relative_to(REPO_ROOT)})")
     ap.add_argument("--check", action="store_true", help="compare only; exit 1 if the header is not current")
     a = ap.parse_args(argv)
-    text = render()
-    if a.check:
-        same = a.out.exists() and a.out.read_text() == text
-        print(f"gen_c: {a.out} {'is current' if same else 'is NOT current: run python -m sim.base.gen_c'}")
-        return 0 if same else 1
-    atomic.write_text(a.out, text)
-    print(f"gen_c: wrote {a.out}")
-    return 0
+    return 0 if atomic.write_or_check(a.out, render(), check=a.check, prog="gen_c", how="python -m sim.base.gen_c") else 1
 
 
 if __name__ == "__main__":

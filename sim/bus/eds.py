@@ -27,6 +27,7 @@ from typing import Any, Iterable, Optional
 
 import cantools
 
+from sim.base import atomic
 from sim.base.paths import DBC_PATH, REPO_ROOT
 
 EDS_DIR = REPO_ROOT / "firmware" / "proto"
@@ -340,20 +341,10 @@ def main(argv: Optional[list[str]] = None) -> int:
     except (OSError, ValueError) as exc:
         print(f"eds: error: {args.dbc}: {exc}".splitlines()[0], file=sys.stderr)
         return 2
-    stale = 0
-    for path, text in files.items():
-        if args.check:
-            have = path.read_text() if path.exists() else None
-            if have != text:
-                stale += 1
-                print(f"eds: {path.relative_to(REPO_ROOT)} is not current with {args.dbc.name}: run python -m sim.bus.eds",
-                      file=sys.stderr)
-        else:
-            tmp = path.with_suffix(".eds.tmp")
-            tmp.write_text(text)
-            tmp.replace(path)
-            print(f"eds: wrote {path.relative_to(REPO_ROOT)}")
-    return 1 if stale else 0
+    current = [atomic.write_or_check(path, text, check=args.check, prog="eds",
+                                     how=f"python -m sim.bus.eds (from {args.dbc.name})")
+               for path, text in files.items()]
+    return 0 if all(current) else 1
 
 
 if __name__ == "__main__":
