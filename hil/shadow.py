@@ -1,5 +1,5 @@
 """A shadow of the controller: the same fixed-point CPG core (firmware/core through cffi,
-teachers.firmware), configured as cpgwalk-fw configures it (firmware/app/ctrl_app.c: default
+sim.base.core), configured as cpgwalk-fw configures it (firmware/app/ctrl_app.c: default
 two-layer config, 1 ms sub-steps, joint limits from the bus's 1e-4 rad table), fed with exactly
 what the firmware received on the bus (the teacher samples and commands of the bus log).
 
@@ -40,7 +40,7 @@ def shadow(bt: BusTrace, joints: Sequence[str], rhythm: str, period: float, teac
            proto: Protocol | None = None) -> ShadowRun:
     """Replays the controller's inputs from the bus log through the core. teacher_full: (n, m) the
     teacher at every tick instant (also after teacher-off, as the reference of the plots)."""
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, lib = load()
     proto = proto or Protocol()
     m = len(joints)

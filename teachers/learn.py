@@ -43,7 +43,7 @@ from teachers.metrics import MIN_AMPLITUDE_RAD, amplitude, phase_drift, rms_perc
 from teachers.nao_joints import JOINTS
 from teachers.playback import LoopedTeacher
 from teachers.teacher_file import Teacher, TeacherFileError, check_ticks, read_teacher
-from teachers.firmware import enum_names
+from sim.base.core import enum_names
 from teachers.trace import LearnTrace
 
 Q27 = float(1 << 27)
@@ -106,7 +106,7 @@ def pick_rhythm_joint(teacher: Teacher) -> int:
 
 def cpg_reason(rc: int) -> str:
     """The core's reason for a return code in words, with the code's name: 'a gain, ... (CPG_E_PARAM)'."""
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, lib = load()
     return f"{ffi.string(lib.cpg_strerror(rc)).decode()} ({CPG_ERRORS.get(rc, rc)})"
 
@@ -497,7 +497,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{exc}; use a shorter --tick-ms", file=sys.stderr)
         return 2
     try:
-        from teachers.firmware import load
+        from sim.base.core import load
 
         ffi, lib = load()
     except Exception as exc:  # a build failure: one line, the compiler's first error if there is one

@@ -34,7 +34,7 @@ typedef char fix_arith_shift_check[((-8 >> 1) == -4) ? 1 : -1];
 
 /* The small operations are static inline (defined at the end of this header) so a step of the
  * oscillator compiles to straight-line multiplies; FIX_INLINE/FIX_PROTOTYPES_ONLY let a binding
- * generator (teachers/firmware.py) read plain prototypes. */
+ * generator (sim/base/core.py) read plain prototypes. */
 #ifndef FIX_INLINE
 #define FIX_INLINE static inline
 #endif

@@ -9,5 +9,6 @@ package imports nothing of the project's above it and no third-party package but
     sim.base.period        the period of a sampled gait (the reader checks a declared one against it)
     sim.base.atomic        atomic file output (a crash never leaves a half-written result)
     sim.base.cbuild        building firmware C into cffi modules (strict flags, preprocessed headers)
+    sim.base.core          the fixed-point CPG core (firmware/core) as a Python module (cffi)
     sim.base.gen_c         the C side of the robot's facts (firmware/proto/proto_robot.h), generated
 """

@@ -1,6 +1,6 @@
 """Building firmware C into cffi modules: the one implementation of the plumbing.
 
-Used by teachers.firmware (the fixed-point core), tests/fwbus/codec_ffi.py (the protocol codec and
+Used by sim.base.core (the fixed-point core), tests/fwbus/codec_ffi.py (the protocol codec and
 the host's UDP wire format) and tests/reference/ref_model.py (the Eigen reference beside the core).
 
 - `strict_flags()`: the firmware's strict flags, read from `STRICT :=` in firmware/Makefile (the one

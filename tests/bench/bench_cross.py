@@ -168,8 +168,8 @@ HDG_TICKS = 3000  # hdg_runner.c: HDG_BENCH_TICKS
 
 
 def hdg_reference() -> dict[str, int]:
-    """hdg_runner.c's sequence through the host build of the same core (teachers.firmware)."""
-    from teachers.firmware import load
+    """hdg_runner.c's sequence through the host build of the same core (sim.base.core)."""
+    from sim.base.core import load
 
     ffi, lib = load()
     cfg = ffi.new("hdg_config_t *", {"gain_q24": 1 << 23, "gain_i_q24": 1 << 23, "u_max_q27": 13421773,

@@ -30,7 +30,7 @@ def kept_omega(y: np.ndarray, dt: float) -> float:
 
 def per_joint(ffi, lib, omega: float, phase: float) -> tuple[float, float, float]:
     """(lock s, teacher-off s, relative error of the kept frequency); inf/nan when not free."""
-    from teachers.firmware import run
+    from sim.base.core import run
     from teachers.learn import Controller, LearnOptions
     from teachers.make_sine import make_sine
 
@@ -48,7 +48,7 @@ def per_joint(ffi, lib, omega: float, phase: float) -> tuple[float, float, float
 
 def two_layer_two_harmonics(ffi, lib) -> tuple[float, float]:
     """(teacher-off s, free-run RMS in % of the amplitude over 60 s) for 0.8 sin 5t + 0.4 sin 10t."""
-    from teachers.firmware import default_config, run, to_q27
+    from sim.base.core import default_config, run, to_q27
     from teachers.nao_joints import JOINTS
 
     cfg = default_config(ffi, lib, 1)
@@ -69,7 +69,7 @@ def two_layer_two_harmonics(ffi, lib) -> tuple[float, float]:
 def main() -> int:
     from tqdm import tqdm
 
-    from teachers.firmware import load
+    from sim.base.core import load
 
     ffi, lib = load()
     for omega in (2.0, 5.0, 9.0, 15.0):

@@ -21,7 +21,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from teachers.firmware import CORE, ROOT, STRICT, core_sources
+from sim.base.core import CORE, ROOT, STRICT, core_sources
 from tests.bench.common import report
 
 OUT = ROOT / "build" / "bench" / "firmware"

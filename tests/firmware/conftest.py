@@ -1,11 +1,11 @@
-"""Fixtures of the firmware tests: the core built by teachers.firmware (cffi, strict C99)."""
+"""Fixtures of the firmware tests: the core built by sim.base.core (cffi, strict C99)."""
 from __future__ import annotations
 
 from typing import Any
 
 import pytest
 
-from teachers.firmware import load
+from sim.base.core import load
 
 
 @pytest.fixture(scope="session")

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from sim.base.robot import CPG_JOINTS
-from teachers.firmware import default_config, run
+from sim.base.core import default_config, run
 from teachers.nao_joints import JOINTS
 from tests.firmware.walk_teacher import walk6
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from teachers.firmware import ROOT
+from sim.base.core import ROOT
 
 OUT = ROOT / "build" / "tests" / "firmware"
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from teachers.firmware import CORE, ROOT, STRICT, core_sources
+from sim.base.core import CORE, ROOT, STRICT, core_sources
 
 HERE = Path(__file__).resolve().parent
 OUT = ROOT / "build" / "tests" / "firmware"

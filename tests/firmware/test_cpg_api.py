@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teachers.firmware import default_config, from_q27, run, to_q27
+from sim.base.core import default_config, from_q27, run, to_q27
 from tests.firmware.walk_teacher import amplitude, rms_percent, walk6
 
 Q = 2**27

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teachers.firmware import default_config, run
+from sim.base.core import default_config, run
 from tests.firmware.walk_teacher import walk6
 
 Q = 2**27

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teachers.firmware import default_config, run
+from sim.base.core import default_config, run
 from tests.firmware.plots import plot_walk
 from tests.firmware.walk_teacher import JOINTS, amplitude, fundamental_phase, output_frequency, rms_percent, walk6
 

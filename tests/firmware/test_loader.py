@@ -1,4 +1,4 @@
-"""teachers.firmware: content-hash keyed rebuilds and two processes building at once."""
+"""sim.base.core: content-hash keyed rebuilds and two processes building at once."""
 from __future__ import annotations
 
 import os
@@ -6,7 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from teachers import firmware as fw
+from sim.base import core as fw
 
 ROOT = fw.ROOT
 
@@ -22,7 +22,7 @@ def test_digest_follows_source_content(tmp_path):
 
 
 def test_two_processes_build_at_once(tmp_path):
-    code = ("from teachers.firmware import load, default_config; ffi, lib = load(); "
+    code = ("from sim.base.core import load, default_config; ffi, lib = load(); "
             "cfg = default_config(ffi, lib, 6); print('ok', int(cfg.n_joints))")
     env = dict(os.environ, CPGWALK_PY_BUILD=str(tmp_path / "py"))
     procs = [subprocess.Popen([sys.executable, "-c", code], cwd=ROOT, env=env, stdout=subprocess.PIPE,

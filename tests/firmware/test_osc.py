@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from teachers.firmware import default_config, run, to_q27
+from sim.base.core import default_config, run, to_q27
 from teachers.learn import Controller, LearnOptions
 from teachers.make_sine import make_sine
 from tests.firmware.plots import plot_figure2

@@ -96,7 +96,7 @@ def ctrl_app() -> dict[str, bytes]:
 @functools.lru_cache(maxsize=1)
 def learned_blobs() -> tuple[bytes, ...]:
     """Blobs exported by the core after learning, one per preset of cpg_presets.h."""
-    from teachers.firmware import default_config, load, run
+    from sim.base.core import default_config, load, run
     from tests.firmware.walk_teacher import walk6
     ffi, lib = load()
     out = []
@@ -121,7 +121,7 @@ def learned_blobs() -> tuple[bytes, ...]:
 def cpg_import() -> dict[str, bytes]:
     """Each learned blob as it is, with the checksum-repair flag, and with that flag and one patch
     (cpg_import/fuzz.c) that writes osc[0].ue back unchanged: the patch format for the mutator."""
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, _ = load()
     word = ffi.offsetof("cpg_params_t", "osc") // 4  # osc[0].ue_q27
     out = {}

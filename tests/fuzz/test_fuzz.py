@@ -98,7 +98,7 @@ def test_seeds_reach_the_decoders(tmp_path: Path) -> None:
 
 
 def test_seed_blobs_import_into_their_presets() -> None:
-    from teachers.firmware import default_config, load
+    from sim.base.core import default_config, load
     ffi, lib = load()
     blobs = sorted(TARGETS["cpg_import"].corpus.glob("seed-*"))
     assert len(blobs) == 3 * len(seeds.CPG_PRESETS)

@@ -258,7 +258,7 @@ def test_load_of_a_missing_slot_fails_is_counted_and_the_controller_goes_on(tmp_
 def test_load_refuses_an_unfinished_learning_and_free_runs_a_learned_blob(tmp_path: Any) -> None:
     # the firmware no longer stores mid-learning (firmware/app/README.md), so the unfinished blob is
     # the core's own export after 30 ticks of learning, made offline with the firmware's configuration
-    from teachers.firmware import load
+    from sim.base.core import load
     from tests.firmware.learned_blob import firmware_blob
     core = load()
     (tmp_path / "cpg_params_1.bin").write_bytes(firmware_blob(core, learn_ticks=30))

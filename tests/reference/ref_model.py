@@ -4,7 +4,7 @@ fixed-point core into one cffi module, so a test can drive both from one ffi:
     from tests.reference.ref_model import load_ref
     ffi, lib = load_ref()        # lib.cpg_* (fixed point) and lib.cpgref_* (double)
 
-The core is compiled exactly as in teachers.firmware (strict C99 flags, sim.base.cbuild); the reference with
+The core is compiled exactly as in sim.base.core (strict C99 flags, sim.base.cbuild); the reference with
 g++ -std=c++17 -O2 against Eigen 3 (Debian: libeigen3-dev).
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from teachers import firmware as fw
+from sim.base import core as fw
 
 HERE = Path(__file__).resolve().parent
 EIGEN = Path("/usr/include/eigen3")

@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from teachers.firmware import default_config, run
+from sim.base.core import default_config, run
 from tests.firmware.walk_teacher import walk6
 from tests.reference.ref_model import RefModel, load_ref
 

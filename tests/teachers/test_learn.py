@@ -117,7 +117,7 @@ def test_time_limit_is_a_clear_failure(tmp_path: Path) -> None:
 def test_end_to_end_on_the_synthetic_teacher(tmp_path: Path) -> None:
     """The demo's two commands; then the figures are checked against the issue's acceptance and
     recomputed independently: the core run again through the firmware helper's batch driver
-    (teachers.firmware.run), fed the file's rows by index arithmetic (20 ms ticks fall on every 4th
+    (sim.base.core.run), fed the file's rows by index arithmetic (20 ms ticks fall on every 4th
     5 ms row; 20 s hold 32 whole periods, so the loop is the row index modulo 4000), the metrics by
     plain numpy. The core is deterministic, so the figures must agree exactly."""
     csv = tmp_path / "teachers" / "synthetic_walk6.csv"
@@ -134,7 +134,7 @@ def test_end_to_end_on_the_synthetic_teacher(tmp_path: Path) -> None:
             assert im.format == "PNG" and im.size[0] > 800 and im.size[1] > 800
     fig = json.loads((out / "summary.json").read_text())
 
-    from teachers.firmware import default_config, load, run, to_q27
+    from sim.base.core import default_config, load, run, to_q27
     from teachers.teacher_file import read_teacher
 
     ffi, lib = load()
@@ -231,7 +231,7 @@ def test_per_joint_layout_reproduces_the_papers_figure_2(tmp_path: Path) -> None
         with Image.open(out / name) as im:
             im.verify()
 
-    from teachers.firmware import default_config, load, run
+    from sim.base.core import default_config, load, run
 
     ffi, lib = load()
     cfg = default_config(ffi, lib, 1, "per_joint")
@@ -285,7 +285,7 @@ def test_two_layer_learns_two_harmonics_within_its_defaults(tmp_path: Path) -> N
     fig = json.loads((out / "summary.json").read_text())
     assert all(v for k, v in fig["acceptance"].items() if k.endswith("_ok")), fig["acceptance"]
 
-    from teachers.firmware import default_config, load, run
+    from sim.base.core import default_config, load, run
 
     ffi, lib = load()
     cfg = default_config(ffi, lib, 1)
@@ -348,13 +348,13 @@ def test_a_held_joint_is_reported_in_rad_not_percent(tmp_path: Path) -> None:
 
 
 def test_core_build_failure_is_one_line(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    import teachers.firmware
+    import sim.base.core
     from teachers.learn import main
 
     def broken(*_a: object, **_k: object) -> None:
-        raise teachers.firmware.BuildError("cc -std=c99 -c cpg.c failed:\ncpg.c:12:5: error: expected ';' before '}'\n1 error")
+        raise sim.base.core.BuildError("cc -std=c99 -c cpg.c failed:\ncpg.c:12:5: error: expected ';' before '}'\n1 error")
 
-    monkeypatch.setattr(teachers.firmware, "load", broken)
+    monkeypatch.setattr(sim.base.core, "load", broken)
     f = tmp_path / "ok.csv"
     f.write_text(teacher_text(good_rows()))
     assert main([str(f), "--out", str(tmp_path / "o"), "--no-progress"]) == 4

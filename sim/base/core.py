@@ -1,7 +1,10 @@
 """Builds the fixed-point controller core (firmware/core) into a cffi module and loads it.
 
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, lib = load()
+
+The core binding lives in the base layer because teachers (offline learning, teachers.learn), hil
+(the controller's shadow, hil/shadow.py) and the tests all run the very core the firmware runs.
 
 API mode: the core's own headers are the interface (preprocessed into the cdef), the core's
 sources (the list in firmware/core/sources.mk) are compiled with the firmware's strict flags
@@ -188,13 +191,13 @@ def run(ffi: Any, lib: Any, cpg: Any, teach_rad: np.ndarray | None, n_ticks: int
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m teachers.firmware", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m sim.base.core", description=__doc__.splitlines()[0])
     ap.add_argument("--verbose", action="store_true", help="show the compiler commands")
     args = ap.parse_args(argv)
     try:
         d = build(quiet=not args.verbose)
     except BuildError as e:
-        print(f"teachers.firmware: {e}", file=sys.stderr)
+        print(f"sim.base.core: {e}", file=sys.stderr)
         return 1
     print(d)
     return 0
