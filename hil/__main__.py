@@ -23,10 +23,8 @@ import signal
 import sys
 from pathlib import Path
 
-import can
-
-from hil import signals
-from hil.firmware import FW_BIN, FirmwareError
+from hil import exits, signals
+from hil.firmware import FW_BIN
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
 from hil.server_opts import add_server_arguments, enter_server_namespace, run_fields
@@ -66,9 +64,8 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--bus", default="auto", help="auto (default), udp, or a SocketCAN interface (vcan0, can0)")
     r.add_argument("--port", type=int, default=43113, help="UDP port of the host-local bus (default 43113)")
     r.add_argument("--group", default="239.74.163.2", help="IPv4 multicast group of the UDP bus (default python-can's)")
-    r.add_argument("--teacher", type=Path, help="teacher CSV (teachers/README.md); default: the simulator's "
-                                                "example gait sim/examples/example_walk6.csv (else the synthetic "
-                                                "walk of teachers.make_synthetic, generated in memory)")
+    r.add_argument("--teacher", type=Path, help="teacher CSV (teachers/README.md); default: the committed "
+                                                "teacher, teachers.default_teacher() (teachers/walk6.csv)")
     r.add_argument("--out", type=Path, help="output folder (default out/hil/<scenario>)")
     r.add_argument("--nv-dir", type=Path, help="learned-parameter store of the firmware (default <out>/nv)")
     r.add_argument("--store", type=int, default=0, metavar="SLOT",
@@ -185,20 +182,16 @@ def _main(a: argparse.Namespace) -> int:
                     server_mode=a.server_mode, blend_in_s=a.blend, extra=extra, **run_fields(a))
     try:
         res = run_hil(cfg)
-    except FirmwareError as e:
-        print(f"hil: error: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, OSError, RuntimeError, can.CanError) as e:
-        # teacher file errors (one line, FILE:LINE: ...), bus selection, bad options
-        print(f"hil: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return 2
+    except exits.setup_errors() as e:
+        # teacher file errors (one line, FILE:LINE: ...), the firmware, bus selection, bad options
+        return exits.refuse("hil", e)
     for line in res.lines:
         if line.startswith("hil: error:"):
             continue
         print(line)
     if not res.ok:
         print(f"hil: error: {res.error}", file=sys.stderr)
-        return signals.exit_status(res.interrupted) if res.interrupted is not None else 1
+        return signals.exit_status(res.interrupted) if res.interrupted is not None else exits.FAILED
     late = signals.pending()
     if late is not None:   # it came while the outputs were written: they are complete
         print(f"hil: interrupted by {signals.signal_name(late)} after the run had completed", file=sys.stderr)

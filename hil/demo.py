@@ -73,10 +73,8 @@ from typing import Any, Optional, Sequence
 import numpy as np
 
 from hil import outputs, signals
-from sim.bus.protocol import REPO_ROOT
+from sim.base.paths import REPO_ROOT
 
-EXAMPLE_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
-WALK_TEACHER = REPO_ROOT / "teachers" / "walk6.csv"
 GOAL_M = 25.0
 MAX_DRIFT_M = 1.5
 MIN_SPEED = 0.8
@@ -91,8 +89,9 @@ ACCEPTANCE_OUTPUTS = ("start*", "acceptance.json", "acceptance_paths.png")
 
 
 def default_teacher() -> Path:
-    """teachers/walk6.csv (the CMA-ES teacher) once it exists, else the simulator's example gait."""
-    return WALK_TEACHER if WALK_TEACHER.exists() else EXAMPLE_TEACHER
+    """The committed teacher (teachers.default_teacher(): a new default there follows here)."""
+    from teachers import default_teacher as committed
+    return committed()
 
 
 class DemoError(RuntimeError):
@@ -401,7 +400,7 @@ def walk(o: DemoOptions, tch: Any, nv_dir: Path, posture: dict[str, float], t_st
         for j, v in cond.joint_offset.items():
             start[j] = start.get(j, 0.0) + v
         if cond.push_s > 0:
-            pushes.append((int(round(cond.push_at_s / 0.02)) + 1, cond))
+            pushes.append((int(round(cond.push_at_s / TICK_S)) + 1, cond))
     goal: dict[str, Any] = {"t": None, "lat": None, "dist": None}
 
     def before(k: int, world: Any) -> None:
@@ -517,7 +516,7 @@ def handover_plot(L: Learned, joints: Sequence[str], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from teachers import atomic
+    from sim.base import atomic
     bt, h = L.bus, L.handover
     full = L.teacher_full[:, [list(L.shadow_trace.joints).index(j) for j in joints]]
     wins = [(h["t_blend"] - 0.6, h["t_blend"] + 1.9, "blend: the output leaves the teacher for the CPG"),
@@ -563,7 +562,7 @@ def acceptance_plot(walks: list[Walk], path: Path, max_drift: float = MAX_DRIFT_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from sim.record import load_recording
-    from teachers import atomic
+    from sim.base import atomic
     fig, ax = plt.subplots(figsize=(9, 4.5))
     for w in walks:
         rec = load_recording(w.out / "run.npz")
@@ -598,7 +597,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     from sim import render
     from sim.record import load_recording
     from teachers.playback import LoopedTeacher
-    from teachers import atomic
+    from sim.base import atomic
     from teachers.plots import plot_fig2
     from teachers.walk_eval import start_conditions
 
@@ -677,7 +676,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
             _say("  " + line)
         if o.sim == "simspark":
             _say(f"demo: walk on the server: {server_line(main_walk)}")
-        if main_walk.time < main_walk.t_cpg + 0.02 - 1e-9:   # not one tick on the CPG alone
+        if main_walk.time < main_walk.t_cpg + TICK_S - 1e-9:   # not one tick on the CPG alone
             how = f"fell at {main_walk.time:.2f} s" if main_walk.fell else f"ended at {main_walk.time:.2f} s (--walk-s)"
             raise DemoError(f"the walk {how}, before the stored CPG took over at {main_walk.t_cpg:.2f} s (the soft "
                             f"start's blend-in): nothing was walked on the CPG alone; see {main_walk.out}")
@@ -691,7 +690,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
             reflex_plot(main_walk.out, o.heading_reflex, o.out / "reflex.png", main_walk.t_cpg)
         lim = actuator_limits(main_walk.out / "run.npz", [j for j in joints if j not in held], main_walk.t_cpg + 1.0)
         report["walk"] = {**_walk_json(main_walk), "rms_pct_vs_teacher": rms, "actuator_limits": lim}
-        own = float(np.abs(np.diff(LoopedTeacher(tch).at(np.arange(0.0, 20 * tch.period, 0.02)), axis=0)).max())
+        own = float(np.abs(np.diff(LoopedTeacher(tch).at(np.arange(0.0, 20 * tch.period, TICK_S)), axis=0)).max())
         if o.soft_start:
             _say(f"demo: walk start: the teacher blends the robot from standing into the gait over "
                  f"{teacher_ramp_s(tch):g} s, then at {main_walk.t_cpg:.2f} s the stored CPG takes over (load + "
@@ -774,8 +773,7 @@ def _walk_json(w: Walk) -> dict[str, Any]:
 
 def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None:
     ap.add_argument("--teacher", type=Path, default=None,
-                    help=f"teacher CSV (default {WALK_TEACHER.relative_to(REPO_ROOT)} when it exists, else "
-                         f"{EXAMPLE_TEACHER.relative_to(REPO_ROOT)}); now: {default_teacher().relative_to(REPO_ROOT)}")
+                    help=f"teacher CSV (default the committed teacher, {default_teacher().relative_to(REPO_ROOT)})")
     ap.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder (default out/demo)")
     if acceptance:
         ap.add_argument("--nv-dir", type=Path, help="stored parameters (default <out>/learn/nv, from python -m hil demo)")
@@ -830,9 +828,7 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
 
 
 def main(args: argparse.Namespace, acceptance: bool = False) -> int:
-    import can
-    from hil.firmware import FirmwareError
-    from teachers.teacher_file import TeacherFileError
+    from hil import exits
     teacher = args.teacher or default_teacher()
     if not (args.walk_m > 0 and 0 < args.walk_s <= 3600 and args.starts >= 0 and args.settle >= 0):
         print("hil demo: error: --walk-m > 0, --walk-s in (0, 3600], --starts >= 0, --settle >= 0", file=sys.stderr)
@@ -872,16 +868,9 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
               f"{o.out} (an interrupted run: firmware.log, bus.log.failed, summary.json); no {'acceptance' if acceptance else 'demo'}.json",
               file=sys.stderr)
         return signals.exit_status(signum)
-    except TeacherFileError as e:
-        print(f"hil demo: error: {e}", file=sys.stderr)
-        return 2
-    except DemoError as e:
+    except DemoError as e:   # a stage that ran and failed (1), or refused its input (2)
         print(f"hil demo: error: {e}", file=sys.stderr)
         return e.code
-    except FirmwareError as e:
-        print(f"hil demo: error: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, OSError, RuntimeError, can.CanError) as e:
-        print(f"hil demo: error: {str(e).splitlines()[0] if str(e) else type(e).__name__}", file=sys.stderr)
-        return 1
+    except exits.setup_errors() as e:   # the teacher file, the firmware, the bus: hil/exits.py's rule
+        return exits.refuse("hil demo", e)
     return rc

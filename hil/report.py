@@ -1,13 +1,14 @@
 """What a HIL run leaves behind for people: the summary lines and the pictures (headless, Agg)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from hil.scenario import MODE_NAMES
+from sim.base import atomic
+from sim.base.robot import TICK_S
 
 
 def pictures(out: Path, npz: Path, trace: list, joints: tuple[str, ...], scenario: str, gif: bool, r: Any) -> list[Path]:
@@ -63,11 +64,10 @@ def status_plot(path: Path, trace: list, joints: tuple[str, ...], scenario: str)
             ax.legend(loc="upper left", fontsize=7, ncol=2)
     fig.suptitle(f"hil {scenario}: controller status and targets as seen on the bus")
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    try:
+        return atomic.save_figure(fig, path, dpi=90)
+    finally:
+        plt.close(fig)
 
 
 def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
@@ -78,7 +78,7 @@ def summary_lines(s: dict[str, Any], r: Any, wall_run: float) -> list[str]:
         L.append(f"hil: teacher {s['teacher']}, CPG joints {' '.join(s['cpg_joints'])}")
     tps = s.get("ticks_per_wall_s")
     L.append(f"hil: ticks {s['ticks']} ({s['sim_seconds']:.2f} s simulated) in {wall_run:.2f} s wall"
-             + (f" = {tps:.0f} ticks/s ({tps * 0.02:.1f}x real time)" if tps else ""))
+             + (f" = {tps:.0f} ticks/s ({tps * TICK_S:.1f}x real time)" if tps else ""))
     if "lost" in s:
         L.append(f"hil: frames {s['frames_on_bus']} on the bus (simulator sent {s['frames_sim_tx']}, received "
                  f"{s['frames_ctrl_rx']}); lost {s['lost']}, duplicate {s['duplicate']}, late {s['late']}, "

@@ -21,6 +21,8 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from sim.base import atomic
+from sim.base.robot import SIMSPARK_CYCLE_S, TICK_S
 from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
@@ -29,14 +31,13 @@ from hil.scenario import Scenario, TeacherSource
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import LockstepDriver, LockstepError, TickAnswer
 from sim.bus.nodes import BusNodes
-from sim.bus.protocol import REPO_ROOT, Protocol
+from sim.bus.protocol import Protocol
 from sim.bus.slaved import SlavedDriver
 from sim.bus.transport import open_bus
 
 DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmware's default CPG joints
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
 # teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
-DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
 # what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
 # learned parameters from run to run, as a controller's flash would)
 RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
@@ -50,13 +51,13 @@ class RunConfig:
     bus: str = "auto"                  # auto, udp, or a SocketCAN interface
     port: int = 43113
     group: str = "239.74.163.2"
-    teacher: Optional[Path] = None     # CSV; None: DEFAULT_TEACHER, else the synthetic walk
+    teacher: Optional[Path] = None     # CSV; None: teachers.default_teacher()
     out: Path = Path("out/hil")
     nv_dir: Optional[Path] = None      # where store/load keep learned parameters (default <out>/nv)
     store_slot: Optional[int] = 0      # learn: store the learned parameters here at the switch
     load_slot: int = 0                 # free: load from here
     settle_s: float = 1.0
-    tick_s: float = 0.02
+    tick_s: float = TICK_S
     retry_s: float = 0.4
     peer_timeout_s: float = 1.0
     connect_timeout_s: float = 10.0
@@ -111,31 +112,28 @@ class RunResult:
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
+    from teachers import default_teacher
     from teachers.playback import LoopedTeacher
-    path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
-    if path is not None:
-        from teachers.teacher_file import check_ticks, read_teacher
-        tch = read_teacher(path)
-        check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
-        src = str(path)
-    else:
-        from teachers.make_synthetic import make_teacher
-        tch = make_teacher()
-        src = "synthetic walk (teachers.make_synthetic, 1.6 Hz, seed 0)"
-    return TeacherSource(LoopedTeacher(tch), tch.joints), src
+    from teachers.teacher_file import check_ticks, read_teacher
+    path = cfg.teacher if cfg.teacher is not None else default_teacher()
+    tch = read_teacher(path)
+    check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
+    return TeacherSource(LoopedTeacher(tch), tch.joints), str(path)
 
 
 def _atomic_json(path: Path, data: Any) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    atomic.write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
 SIMS = ("ode", "simspark")
+
+
+def check_step(world_dt: float, tick_s: float) -> None:
+    """The lockstep drivers advance the world one physics step per controller tick, so its step
+    must be the tick (a 10 ms world under a 20 ms tick would walk at half speed, silently)."""
+    if abs(world_dt - tick_s) > 1e-12:
+        raise ValueError(f"the world's physics step is {world_dt:g} s but the controller's tick is {tick_s:g} s: "
+                         f"hil run advances one step per tick, so they must be equal (sim.options.WorldOptions.dt)")
 
 
 def _server_world(cfg: RunConfig) -> Any:
@@ -149,8 +147,9 @@ def _server_world(cfg: RunConfig) -> Any:
     if cfg.realtime:
         raise ValueError("--realtime cannot drive the server: its own cycle paces the bus (the bridge sends "
                          "SYNC once per server cycle); run without --realtime")
-    if abs(cfg.tick_s - 0.02) > 1e-9:
-        raise ValueError(f"the server's cycle is 20 ms; the tick must be 0.02 s, got {cfg.tick_s}")
+    if abs(cfg.tick_s - SIMSPARK_CYCLE_S) > 1e-9:
+        raise ValueError(f"the server's cycle is {SIMSPARK_CYCLE_S * 1000:g} ms; the tick must be {SIMSPARK_CYCLE_S} s, "
+                         f"got {cfg.tick_s}")
     mon = (MonitorClient(cfg.server_host, cfg.server_monitor_port, timeout=cfg.server_timeout_s)
            if cfg.server_monitor_port is not None else None)
     fxy = None if cfg.server_start is None else (cfg.server_start[0], cfg.server_start[1])
@@ -243,6 +242,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
                               monitor_port=cfg.server_monitor_port or 3200).start()
     try:
         world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
+        check_step(world.options.dt, cfg.tick_s)
         proto.check_joint_order(world.joint_names)
         posture = np.zeros(world.n_joints)
         if cfg.start_posture is not None:

@@ -1,5 +1,5 @@
 """A shadow of the controller: the same fixed-point CPG core (firmware/core through cffi,
-teachers.firmware), configured as cpgwalk-fw configures it (firmware/app/ctrl_app.c: default
+sim.base.core), configured as cpgwalk-fw configures it (firmware/app/ctrl_app.c: default
 two-layer config, 1 ms sub-steps, joint limits from the bus's 1e-4 rad table), fed with exactly
 what the firmware received on the bus (the teacher samples and commands of the bus log).
 
@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from hil.bustrace import BusTrace
+from sim.base.robot import SUBSTEP_US
 from sim.bus.protocol import CMD_FREE_RUN, CMD_LEARN, CMD_STOP, Protocol
 from teachers.trace import LearnTrace
 
@@ -39,7 +40,7 @@ def shadow(bt: BusTrace, joints: Sequence[str], rhythm: str, period: float, teac
            proto: Protocol | None = None) -> ShadowRun:
     """Replays the controller's inputs from the bus log through the core. teacher_full: (n, m) the
     teacher at every tick instant (also after teacher-off, as the reference of the plots)."""
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, lib = load()
     proto = proto or Protocol()
     m = len(joints)
@@ -50,7 +51,7 @@ def shadow(bt: BusTrace, joints: Sequence[str], rhythm: str, period: float, teac
     if lib.cpg_default_config(cfg, lib.CPG_LAYOUT_TWO_LAYER, m) != 0:
         raise RuntimeError("shadow: cpg_default_config failed")
     cfg.tick_us = int(round(bt.tick_s * 1e6))
-    cfg.substeps = cfg.tick_us // 1000
+    cfg.substeps = cfg.tick_us // SUBSTEP_US   # as ctrl_app.c: 1 ms oscillator steps
     cfg.rhythm_joint = list(joints).index(rhythm)
     lims = {j.name: (j.lo, j.hi) for j in proto.joints}
     raw_lo = [_raw(lims[j][0]) for j in joints]

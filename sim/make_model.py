@@ -10,22 +10,20 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
+
+from sim.base import atomic
+from sim.base.robot import JOINT_NAMES
 
 REPO = Path(__file__).resolve().parent.parent
 REFERENCE = REPO / "sim" / "reference" / "nao_model.json"
 MODEL = Path(__file__).resolve().parent / "nao_type0.json"
 
 # The canonical joint order of every array in sim/ (targets, angles, recordings, bus node ids):
-# the order of the SimSpark perceptor list, head, right arm, left arm, right leg, left leg.
-JOINT_ORDER = ["hj1", "hj2",
-               "raj1", "raj2", "raj3", "raj4", "laj1", "laj2", "laj3", "laj4",
-               "rlj1", "rlj2", "rlj3", "rlj4", "rlj5", "rlj6",
-               "llj1", "llj2", "llj3", "llj4", "llj5", "llj6"]
+# the one joint table's (sim/base/robot.py), SimSpark's perceptor order.
+JOINT_ORDER = list(JOINT_NAMES)
 
 
 def _shape(b: dict[str, Any]) -> dict[str, Any]:
@@ -111,19 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     except (OSError, ValueError, KeyError) as e:
         print(f"make_model: {a.reference}: {e!r}", file=sys.stderr)
         return 2
-    if a.check:
-        same = a.out.exists() and a.out.read_text() == text
-        print(f"make_model: {a.out} {'matches' if same else 'DIFFERS from'} {a.reference}")
-        return 0 if same else 1
-    fd, tmp = tempfile.mkstemp(dir=a.out.parent, prefix=".model-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    _umask = os.umask(0)
-    os.umask(_umask)
-    os.chmod(tmp, 0o666 & ~_umask)   # mkstemp makes 0600; give the file normal permissions
-    os.replace(tmp, a.out)
-    print(f"make_model: wrote {a.out}")
-    return 0
+    return 0 if atomic.write_or_check(a.out, text, check=a.check, prog="make_model", how="python -m sim.make_model") else 1
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ from typing import Any, Callable, Mapping, Optional, Protocol as TypingProtocol,
 
 import numpy as np
 
+from sim.base.robot import SIMSPARK_CYCLE_S
+
 FEET = ("rf", "lf")        # the bus's foot order: row 0 right (node 24), row 1 left (node 25)
 
 
@@ -47,9 +49,9 @@ class Device(TypingProtocol):
     """sim.simspark.device.NaoDevice (SimSparkDevice, OdeDevice)."""
     joint_names: tuple[str, ...]
 
-    def start(self) -> Any: ...
+    def start(self) -> DeviceFrame: ...
     def set_targets(self, targets: Mapping[str, float]) -> None: ...
-    def step(self) -> Any: ...
+    def step(self) -> DeviceFrame: ...
     def close(self) -> None: ...
 
 
@@ -79,10 +81,10 @@ class DevicePlant:
         self.joint_names = names
         self.n_joints = len(names)
         self.on_frame = on_frame       # called with (device frame, run time) after every step
-        self._frame: Any = None
+        self._frame: Optional[DeviceFrame] = None
         self._t0 = 0.0
         self._c0 = 0
-        self.cycle_s = 0.02            # s per device cycle (frames that carry a cycle count)
+        self.cycle_s = SIMSPARK_CYCLE_S  # s per device cycle (frames that carry a cycle count)
         self._targets = np.zeros(self.n_joints)
         self.steps = 0
 

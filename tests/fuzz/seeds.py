@@ -38,7 +38,7 @@ def _frame12(frame_id: int, data: bytes) -> bytes:
 
 
 def can_codec() -> dict[str, bytes]:
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
     db = dbc_map.load_db()
     out: dict[str, bytes] = {}
     for m in db.messages:
@@ -69,7 +69,7 @@ def udp_wire() -> dict[str, bytes]:
 
 
 def ctrl_app() -> dict[str, bytes]:
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
     from tests.firmware.walk_teacher import JOINTS, walk6
     db = dbc_map.load_db()
     slots = dbc_map.teach_slots(db)
@@ -96,7 +96,7 @@ def ctrl_app() -> dict[str, bytes]:
 @functools.lru_cache(maxsize=1)
 def learned_blobs() -> tuple[bytes, ...]:
     """Blobs exported by the core after learning, one per preset of cpg_presets.h."""
-    from teachers.firmware import default_config, load, run
+    from sim.base.core import default_config, load, run
     from tests.firmware.walk_teacher import walk6
     ffi, lib = load()
     out = []
@@ -121,7 +121,7 @@ def learned_blobs() -> tuple[bytes, ...]:
 def cpg_import() -> dict[str, bytes]:
     """Each learned blob as it is, with the checksum-repair flag, and with that flag and one patch
     (cpg_import/fuzz.c) that writes osc[0].ue back unchanged: the patch format for the mutator."""
-    from teachers.firmware import load
+    from sim.base.core import load
     ffi, _ = load()
     word = ffi.offsetof("cpg_params_t", "osc") // 4  # osc[0].ue_q27
     out = {}

@@ -77,7 +77,7 @@ def test_seeds_reach_the_decoders(tmp_path: Path) -> None:
     from sim.simspark.perception import decode_message
     from sim.simspark.sexp import FrameDecoder, parse
     from teachers.teacher_file import parse_teacher
-    from tests.bus import dbc_map
+    from tests.fwbus import dbc_map
 
     db = dbc_map.load_db()
     for p in TARGETS["can_codec"].corpus.glob("seed-*"):
@@ -98,7 +98,7 @@ def test_seeds_reach_the_decoders(tmp_path: Path) -> None:
 
 
 def test_seed_blobs_import_into_their_presets() -> None:
-    from teachers.firmware import default_config, load
+    from sim.base.core import default_config, load
     ffi, lib = load()
     blobs = sorted(TARGETS["cpg_import"].corpus.glob("seed-*"))
     assert len(blobs) == 3 * len(seeds.CPG_PRESETS)
