@@ -123,16 +123,35 @@ class LockstepDriver:
         self._id_diag = proto.by_name["CTRL_DIAG"].frame_id
         self._id_sync = proto.by_name["SYNC"].frame_id
         self._id_emcy_ctrl = proto.by_name["EMCY_CTRL"].frame_id
+        # the C path (sim/bus/fastpath.py): frames queued and sent in one syscall before the next
+        # receive or cycle, logged in C in the same order; received frames decoded in C
+        self._fast = bool(getattr(bus, "fast", False)) and self.log.c_log is not None
 
     # ------------------------------------------------------------------ bus helpers
     def _send(self, msg: can.Message) -> None:
         msg.timestamp = self.plant.time
+        if self._fast:
+            try:
+                self.bus.queue(msg)   # type: ignore[attr-defined]
+            except can.CanError as exc:
+                raise PeerLost(f"bus send of 0x{msg.arbitration_id:03X} failed at tick {self.k + 1}: {exc}") from None
+            self.stats.frames_tx += 1
+            return
         try:
             self.bus.send(msg)
         except can.CanError as exc:
             raise PeerLost(f"bus send of 0x{msg.arbitration_id:03X} failed at tick {self.k + 1}: {exc}") from None
         self.stats.frames_tx += 1
         self.log.frame(msg, rx=False)
+
+    def _flush(self) -> None:
+        """Sends what _send queued (fast path): before every receive, cycle and return, so the log
+        and the wire keep the order and the stamps of one send per frame."""
+        if self._fast and self.bus.queued():   # type: ignore[attr-defined]
+            try:
+                self.bus.flush_queue(self.plant.time, self.log.c_log)   # type: ignore[attr-defined]
+            except can.CanError as exc:
+                raise PeerLost(f"bus send failed at tick {self.k + 1}: {exc}") from None
 
     def _alive_or_raise(self, what: str) -> None:
         if self.peer_alive is not None:
@@ -142,6 +161,9 @@ class LockstepDriver:
 
     def _recv(self, timeout: float) -> Optional[can.Message]:
         try:
+            if self._fast:
+                self._flush()
+                return self.bus.recv_fast(max(0.0, timeout))   # type: ignore[attr-defined,no-any-return]
             return self.bus.recv(max(0.0, timeout))
         except can.CanOperationError:
             # a datagram/frame python-can cannot turn into a message: garbage on the bus
@@ -179,6 +201,7 @@ class LockstepDriver:
         else:
             for f in boot:
                 self._send(f)
+        self._flush()
         self._pending = list(self.nodes.state_frames(0, self._sensors))
         return state
 
@@ -218,6 +241,7 @@ class LockstepDriver:
                 self._send(f)
             if not isinstance(d, FrameError) and d.kind == "nmt" and d.values["command"] == NMT_START \
                     and d.values["node"] == 0:
+                self._flush()
                 self.boot_frames = self.stats.frames_tx + self.stats.frames_rx - n0
                 self.log.boot_end()
                 return
@@ -231,6 +255,7 @@ class LockstepDriver:
         if extra is not None:
             frames += list(extra(k, self.counter, t))
         self._pending = []
+        self._flush()
         self.log.cycle(t)
         for f in frames:
             self._send(f)
@@ -280,6 +305,7 @@ class LockstepDriver:
                 self.last_status = status
                 if diag is not None:
                     self.last_diag = diag
+                self._flush()
                 return TickAnswer(k, c, t, targets, status, diag, emcy, rtt)
             m = self._recv(0.0)   # what has arrived comes first: a timeout is only a timeout on an empty queue
             if m is None:
@@ -367,7 +393,9 @@ class LockstepDriver:
 
     def flush(self) -> None:
         """Sends the states that answer the last tick (so the log ends with the drives' answer)."""
+        self._flush()
         self.log.cycle(self.plant.time)
         for f in self._pending:
             self._send(f)
         self._pending = []
+        self._flush()

@@ -15,11 +15,19 @@ firmware's UDP transport does (firmware/port/host/host_bus.c), so both ends agre
 - our own datagrams come back through the loopback and are dropped by their source port;
 - a datagram that is not a frame map is counted in `wire_errors` and skipped, never raised.
 
+With the C fast path (sim/bus/fastpath.py) the lockstep driver queues a tick's frames with
+`queue()` and sends them with `flush_queue()`: one sendmmsg, still one datagram per frame, the
+bytes msgpack-python writes; `recv_fast()` takes datagrams by recvmmsg and decodes python-can's
+canonical map in C (anything else goes through python-can's unpack_message as before). `send()`
+and `recv()` stay python-can's.
+
 IPv4 groups only: Linux's lo has no MULTICAST flag for IPv6.
 """
 from __future__ import annotations
 
+import errno
 import ipaddress
+import os
 import select
 import socket
 import struct
@@ -28,6 +36,8 @@ from typing import Any, Optional
 
 import can
 from can.interfaces.udp_multicast.utils import pack_message, unpack_message
+
+from sim.bus import fastpath
 
 DEFAULT_GROUP = "239.74.163.2"   # python-can UdpMulticastBus.DEFAULT_GROUP_IPv4 (and the firmware's)
 DEFAULT_PORT = 43113             # python-can's default port
@@ -84,8 +94,95 @@ class LoopbackUdpBus(can.BusABC):
         self._own = self._tx.getsockname()
         self._dest = (self.group, self.port)
         self.channel_info = f"udp {self.group}:{self.port} on lo, TTL 0"
+        self._c: Any = None
+        ff = fastpath.load()
+        if ff is not None:
+            self._ffi, self._lib = ff
+            u = self._c = self._ffi.new("bf_udp_t *")
+            u.rx_fd, u.tx_fd = self._rx.fileno(), self._tx.fileno()
+            u.own_addr = struct.unpack("=I", socket.inet_aton(self._own[0]))[0]
+            u.own_port = socket.htons(self._own[1])
+            u.dst_addr = struct.unpack("=I", socket.inet_aton(self.group))[0]
+            u.dst_port = socket.htons(self.port)
+            self._cf = self._ffi.new("bf_frame_t *")
+            self._craw = self._ffi.new("const uint8_t **")
+            self._crawlen = self._ffi.new("int *")
+
+    @property
+    def fast(self) -> bool:
+        """The C path is there: queue / flush_queue / recv_fast."""
+        return self._c is not None
+
+    def queue(self, msg: can.Message) -> None:
+        """A frame for the next flush_queue() (fast path only)."""
+        data = bytes(msg.data)
+        if msg.is_fd or self._lib.bf_tx_add(self._c, msg.arbitration_id, (1 if msg.is_extended_id else 0) | (
+                2 if msg.is_remote_frame else 0) | (4 if msg.is_error_frame else 0), msg.dlc, data, len(data)) != 0:
+            raise can.CanOperationError(f"udp bus: frame 0x{msg.arbitration_id:X} not queued (FD, more than 8 "
+                                        "bytes, or more than 512 frames queued)")
+
+    def queued(self) -> int:
+        return int(self._c.tx_n) if self._c is not None else 0
+
+    def flush_queue(self, timestamp: float, log: Any = None) -> int:
+        """Sends the queued frames, each stamped `timestamp` (as msg.timestamp was), and logs the
+        ones that went out into `log` (a bf_log_t *, or None). Returns how many went; raises
+        can.CanOperationError naming the first frame that did not."""
+        if self._c.tx_n == 0:
+            return 0
+        rc = self._lib.bf_tx_flush(self._c, log if log is not None else self._ffi.NULL, timestamp)
+        sent = int(self._c.tx_sent)
+        if rc != 0:
+            err = int(self._c.err)
+            raise can.CanOperationError(f"udp bus: send of 0x{self._c.txq[0].id:03X} failed: "
+                                        f"{os.strerror(err) if err else 'short send'}")
+        return sent
+
+    def recv_fast(self, timeout: float) -> Optional["RxFrame"]:
+        """The next frame from another sender within `timeout` s (0: only what has arrived), or
+        None. Raises can.CanOperationError on a receive error, as recv() does."""
+        u, lib = self._c, self._lib
+        waited = False
+        while True:
+            r = lib.bf_udp_next(u, self._cf, self._craw, self._crawlen)
+            if r == 1:
+                f = self._cf
+                return RxFrame(f.id, bool(f.flags & 1), f.dlc, bytes(self._ffi.buffer(f.data, f.len)))
+            if r == 2:
+                data = bytes(self._ffi.buffer(self._craw[0], self._crawlen[0]))
+                try:
+                    msg = unpack_message(data, replace={"timestamp": time.time()}, check=True)
+                except Exception:   # not a frame map (garbage on the bus): count it, go on
+                    self.wire_errors += 1
+                    continue
+                if msg.is_fd:
+                    self.wire_errors += 1
+                    continue
+                msg.is_rx = True
+                return msg   # type: ignore[return-value]
+            if r < 0:
+                raise can.CanOperationError(f"udp bus: receive failed: {os.strerror(int(u.err))}")
+            if waited or timeout <= 0:
+                return None
+            waited = True
+            w = lib.bf_udp_wait(u, timeout)
+            if w < 0:
+                err = int(u.err)
+                if err == errno.EINTR:
+                    return None
+                raise can.CanOperationError(f"udp bus: wait failed: {os.strerror(err)}")
+            if w == 0:
+                return None
 
     def _recv_internal(self, timeout: Optional[float]) -> tuple[Optional[can.Message], bool]:
+        if self._c is not None and self._c.q_at < self._c.q_n:
+            # datagrams the C path took from the socket come first (the order on the wire)
+            m = self.recv_fast(0.0)
+            if m is not None:
+                if isinstance(m, RxFrame):
+                    m = can.Message(timestamp=time.time(), arbitration_id=m.arbitration_id,
+                                    is_extended_id=m.is_extended_id, dlc=m.dlc, data=m.data, is_rx=True)
+                return m, False
         end = None if timeout is None else time.monotonic() + timeout
         while True:
             left = None if end is None else max(0.0, end - time.monotonic())
@@ -126,6 +223,10 @@ class LoopbackUdpBus(can.BusABC):
         if n != len(data):
             raise can.CanOperationError("udp bus: short send")
 
+    @property
+    def own_dropped_total(self) -> int:
+        return self.own_dropped + (int(self._c.own_dropped) if self._c is not None else 0)
+
     def send_raw(self, data: bytes) -> None:
         """A raw datagram to the group (tests: garbage on the wire)."""
         self._tx.sendto(data, self._dest)
@@ -140,3 +241,21 @@ class LoopbackUdpBus(can.BusABC):
                 s.close()
             except OSError:
                 pass
+
+
+class RxFrame:
+    """A received classic data frame, as the lockstep driver reads a can.Message (the fast path
+    makes no can.Message per frame)."""
+    __slots__ = ("arbitration_id", "is_extended_id", "dlc", "data", "timestamp")
+    is_remote_frame = False
+    is_error_frame = False
+    is_fd = False
+    is_rx = True
+    channel = None
+
+    def __init__(self, arbitration_id: int, is_extended_id: bool, dlc: int, data: bytes) -> None:
+        self.arbitration_id = arbitration_id
+        self.is_extended_id = is_extended_id
+        self.dlc = dlc
+        self.data = data
+        self.timestamp = 0.0
