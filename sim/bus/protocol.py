@@ -16,7 +16,7 @@ from __future__ import annotations
 import pathlib
 import re
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
 
 import can
 import cantools
@@ -130,6 +130,21 @@ class Decoded:
     values: dict[str, Any]   # physical values (float; int for unscaled signals)
 
 
+def _fast_decoder(m: Any, sigs: list[_Sig]) -> Optional[tuple[tuple[str, int, int, int, _Sig], ...]]:
+    """(name, shift, mask, sign bit, _Sig) per signal of a message cantools would decode bit by
+    bit the same way: not multiplexed, every signal a little-endian integer (tests/bus/test_codec.py
+    compares with cantools). None otherwise (cantools decodes it)."""
+    if m.is_multiplexed() or not m.signals:
+        return None
+    out = []
+    for cs, s in zip(m.signals, sigs):
+        if cs.byte_order != "little_endian" or cs.is_float or cs.start + cs.length > 8 * m.length:
+            return None
+        mask = (1 << cs.length) - 1
+        out.append((cs.name, cs.start, mask, (1 << (cs.length - 1)) if cs.is_signed else 0, s))
+    return tuple(out)
+
+
 def _kind_of(name: str) -> str:
     for prefix, kind in (("SERVO_STATE_", "servo_state"), ("SERVO_CMD_", "servo_cmd"), ("EMCY_", "emcy"),
                          ("HB_", "hb"), ("SDO_REQ_", "sdo_req"), ("SDO_RESP_", "sdo_resp")):
@@ -154,6 +169,8 @@ class Protocol:
         self.by_id: dict[int, MsgInfo] = {}
         self.by_name: dict[str, MsgInfo] = {}
         self._msg: dict[str, Any] = {}
+        # the hot path: the raw values of a plain message by shifts and masks (cantools' bits)
+        self._fast_dec: dict[int, tuple[tuple[str, int, int, int, _Sig], ...]] = {}
         for m in self.db.messages:
             if m.is_extended_frame:
                 raise ProtocolError(f"{self.path}: {m.name}: extended identifiers are not used by the protocol")
@@ -175,6 +192,9 @@ class Protocol:
             self.by_id[m.frame_id] = info
             self.by_name[m.name] = info
             self._msg[m.name] = m
+            fast = _fast_decoder(m, sigs)
+            if fast is not None:
+                self._fast_dec[m.frame_id] = fast
         self._check()
         self.joints = self._joint_table()
         self.joint_names = tuple(j.name for j in self.joints)
@@ -307,6 +327,18 @@ class Protocol:
             return Decoded(info.name, info.kind, 0, {"counter": None})
         if len(data) != info.length:
             raise FrameError("length", fid, f"{info.name}: {len(data)} bytes, expected {info.length}")
+        fast = self._fast_dec.get(fid)
+        if fast is not None:
+            x = int.from_bytes(data, "little")
+            values = {}
+            for name, shift, mask, sign, s in fast:
+                r = (x >> shift) & mask
+                if r & sign:
+                    r -= mask + 1
+                if r < s.raw_min or r > s.raw_max:
+                    raise FrameError("range", fid, f"{info.name}.{s.name}: raw {r} outside [{s.raw_min}, {s.raw_max}]")
+                values[name] = r if s.is_int else r * s.scale + s.offset
+            return Decoded(info.name, info.kind, info.node, values)
         try:
             raw = self._msg[info.name].decode(data, decode_choices=False, scaling=False)
         except Exception as exc:
