@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -286,7 +287,9 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
     error: Optional[str] = None
     wall0 = time.perf_counter()
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     wall_run = 0.0
+    cpu_run = 0.0            # this process's CPU time over the tick loop (a loaded machine inflates wall time only)
     t_fault: Optional[float] = None
     detect_ms: Optional[float] = None
     drv: Any = None
@@ -351,6 +354,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
                 drv = ldrv
                 ldrv.connect()
                 t_run = time.perf_counter()
+                cpu0 = time.process_time()
                 for k in range(1, n_ticks + 1):
                     signals.check()   # a signal ends the run here, between two whole ticks
                     if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
@@ -370,6 +374,8 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
             bar.close()
             if t_run is not None:
                 wall_run = time.perf_counter() - t_run
+                if not cfg.realtime:
+                    cpu_run = time.process_time() - cpu0
     except LockstepError as exc:   # PeerLost, BusConflict
         error = str(exc)
         if t_fault is not None:
@@ -413,6 +419,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
         "ticks": st.ticks if st else 0, "ticks_asked": n_ticks, "stopped_early": stopped_early, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
         "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
+        "cpu_us_per_tick": round(cpu_run / st.ticks * 1e6, 1) if st and st.ticks and cpu_run > 0 else None,
         "frames_on_bus": log.frames, "frames_sim_tx": st.frames_tx if st else 0, "frames_ctrl_rx": st.frames_rx if st else 0,
     }
     if cfg.sim != "ode":   # the server: its statistics, and the pose is an estimate (summary says so)
@@ -438,7 +445,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     try:
         from firmware.proto.busload import bus_load_pct
         banks = len({proto.teach_bank_of[j] for j in joints}) if scen.teacher is not None else 0
-        summary["bus_load_pct_dbc"] = round(bus_load_pct(tick_ms=cfg.tick_s * 1000, teach_banks=banks), 3)
+        summary["bus_load_pct_dbc"] = round(bus_load_pct(tick_ms=cfg.tick_s * 1000, teach_banks=banks, db=proto.db), 3)
         summary["teach_banks"] = banks
     except Exception as exc:  # the figure is informative; never fail a run on it
         summary["bus_load_pct_dbc"] = None
@@ -451,6 +458,8 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         summary["fault_injected_before_tick"] = cfg.kill_firmware_at
         summary["fault_detect_ms"] = detect_ms   # wall time from the signal to the error
     if fw is not None:
+        ch1 = resource.getrusage(resource.RUSAGE_CHILDREN)   # the firmware was reaped by fw.stop()
+        summary["firmware_cpu_s"] = round(ch1.ru_utime + ch1.ru_stime - ch0.ru_utime - ch0.ru_stime, 3)
         summary["firmware_summary"] = fw.summary()
         summary["firmware_pid"] = fw.pid
 

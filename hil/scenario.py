@@ -13,6 +13,7 @@ Each teacher sample is the teacher at the tick's own simulated instant (cpg_tick
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
@@ -32,10 +33,14 @@ class TeacherSource:
     def __init__(self, looped: object, joints: Sequence[str]) -> None:
         self.looped = looped
         self.joints = tuple(joints)
+        self._last: tuple[float, dict[str, float]] = (math.nan, {})
 
     def at(self, t: float) -> dict[str, float]:
-        row = self.looped.at(np.array([t]))[0]  # type: ignore[attr-defined]
-        return {j: float(v) for j, v in zip(self.joints, row)}
+        # a tick asks twice for its instant (the record and the frames): interpolated once
+        if t != self._last[0]:
+            row = self.looped.at(np.array([t]))[0]  # type: ignore[attr-defined]
+            self._last = (t, {j: float(v) for j, v in zip(self.joints, row)})
+        return dict(self._last[1])
 
 
 @dataclass

@@ -16,6 +16,7 @@ import argparse
 import pathlib
 import sys
 from dataclasses import dataclass
+from typing import Any
 
 import cantools
 
@@ -72,9 +73,11 @@ def shares(db: cantools.database.Database, tick_ms: float, teach_banks: int,
 
 
 def bus_load_pct(tick_ms: float = DEFAULT_TICK_MS, teach_banks: int = 8, stuffing: bool = True,
-                 dbc: pathlib.Path = DBC_PATH, bitrate: int = BITRATE) -> float:
-    """Bus load in percent of `bitrate` (worst case: all 8 teacher banks, worst-case stuffing)."""
-    db = cantools.database.load_file(str(dbc), strict=True)
+                 dbc: pathlib.Path = DBC_PATH, bitrate: int = BITRATE, db: Any = None) -> float:
+    """Bus load in percent of `bitrate` (worst case: all 8 teacher banks, worst-case stuffing).
+    db: the DBC already loaded by cantools (e.g. sim.bus.protocol.Protocol().db), else `dbc` is."""
+    if db is None:
+        db = cantools.database.load_file(str(dbc), strict=True)
     rows, _ = shares(db, tick_ms, teach_banks, stuffing)
     return 100.0 * sum(r.bits_per_s for r in rows) / bitrate
 

@@ -130,6 +130,22 @@ class Decoded:
     values: dict[str, Any]   # physical values (float; int for unscaled signals)
 
 
+_DBC_CACHE: dict[tuple[str, int, int], Any] = {}
+
+
+def _load_dbc(path: pathlib.Path) -> Any:
+    """cantools' database of the DBC, parsed once per process and file version (a parse takes
+    ~0.5 s; a demo builds a Protocol for every run and every log it reads). Read-only here."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    db = _DBC_CACHE.get(key)
+    if db is None:
+        db = cantools.database.load_file(str(path), strict=True)
+        _DBC_CACHE.clear()
+        _DBC_CACHE[key] = db
+    return db
+
+
 def _fast_decoder(m: Any, sigs: list[_Sig]) -> Optional[tuple[tuple[str, int, int, int, _Sig], ...]]:
     """(name, shift, mask, sign bit, _Sig) per signal of a message cantools would decode bit by
     bit the same way: not multiplexed, every signal a little-endian integer (tests/bus/test_codec.py
@@ -161,7 +177,7 @@ class Protocol:
     def __init__(self, path: str | pathlib.Path = DBC_PATH) -> None:
         self.path = pathlib.Path(path)
         try:
-            self.db = cantools.database.load_file(str(self.path), strict=True)
+            self.db = _load_dbc(self.path)
         except FileNotFoundError:
             raise ProtocolError(f"{self.path}: protocol description (DBC) not found") from None
         except Exception as exc:  # cantools raises several kinds; all mean "not a usable DBC"
