@@ -591,6 +591,28 @@ def acceptance_plot(walks: list[Walk], path: Path, max_drift: float = MAX_DRIFT_
 
 
 # ---------------------------------------------------------------------------------------- main flow
+class StageClock:
+    """Wall time per stage of the demo: mark(name) gives the time since the last mark to `name`
+    (summed over repeats); mark(name, part) moves `part` s of it to `name`, the rest to the next mark."""
+
+    def __init__(self) -> None:
+        self.stages: dict[str, float] = {}
+        self._t = time.perf_counter()
+        self._carry = 0.0
+
+    def mark(self, name: str, part: Optional[float] = None) -> None:
+        now = time.perf_counter()
+        dt = now - self._t + self._carry
+        take = dt if part is None else min(max(part, 0.0), dt)
+        self.stages[name] = round(self.stages.get(name, 0.0) + take, 3)
+        self._carry = dt - take
+        self._t = now
+
+    def line(self) -> str:
+        total = sum(self.stages.values())
+        return ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) + f"; total {total:.1f} s"
+
+
 def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
              acceptance_fails: bool = False) -> tuple[int, dict[str, Any]]:
     """The demo; returns (exit status, the report of demo.json). A failed acceptance start makes
@@ -604,6 +626,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
 
     from hil.run import RunConfig
     from teachers.teacher_file import check_ticks
+    clock = StageClock()
     src = _teacher(o.teacher)   # its metadata are checked as it is read (teachers/metadata.py)
     check_ticks(src, RunConfig.tick_s)   # before anything is written: the controller's tick
     o.out.mkdir(parents=True, exist_ok=True)
@@ -631,7 +654,10 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     learned: Optional[Learned] = None
     if do_learn:
         _say(f"demo: 1/3 learning over the HIL, robot {'held on the test stand' if o.learn_on == 'stand' else 'on the ground'}")
+        clock.mark("prepare")
         learned = learn(o, tch)
+        clock.mark("learn: HIL run", learned.summary.get("wall_seconds") or 0.0)
+        clock.mark("learn: bus log, shadow")
         h = learned.handover
         report["learn"] = {"sim_s": learned.t_free, "wall_s": learned.wall_free, "omega": learned.omega,
                            "handover": h, "shadow_mismatched_ticks": learned.shadow_mismatch,
@@ -651,6 +677,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                   title=f"Learning over the HIL: rhythm generator vs {joints[learned.shadow_trace.rhythm_joint]} "
                         "from the bus (cf. the paper's figure 2)")
         handover_plot(learned, [j for j in joints if j not in held], o.out / "handover.png")
+        clock.mark("learn: figures")
         nv_dir, posture, t_store = learned.nv_dir, learned.start_posture, learned.t_store
         meta = {"posture": posture, "t_store": t_store, "teacher": str(o.teacher), "period": tch.period}
         with signals.deferred():
@@ -672,7 +699,9 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         _say(f"demo: 2/3 walking from standing, a fresh controller with the stored parameters, up to {o.walk_m:g} m "
              f"or {o.walk_s:g} s" + (" (soft start: the teacher blends the robot into the gait, then the CPG alone)"
                                       if o.soft_start else " (the CPG alone from the first tick)"))
+        clock.mark("prepare")
         main_walk = walk(o, tch, nv_dir, posture, t_store, o.out / "walk", "walk")
+        clock.mark("walk: HIL run")
         for line in main_walk.lines:
             _say("  " + line)
         if o.sim == "simspark":
@@ -699,6 +728,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                  f"(the teacher's own largest {own:.4f})")
         else:
             _say(f"demo: walk start: first CPG target {main_walk.first_step:.4f} rad from the settled posture")
+        clock.mark("walk: figures")
         _say("demo: CPG servo targets vs the teacher (phase of the stored state, bus log): RMS "
              + ", ".join(f"{j} {v:.2f} %" for j, v in rms.items() if v is not None) + " of amplitude"
              + ("; held: " + ", ".join(j for j, v in rms.items() if v is None) if None in rms.values() else ""))
@@ -726,7 +756,9 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
         if o.sim == "simspark":
             conds = server_conditions(conds)
         for c in tqdm(conds, desc="acceptance", unit="walk", disable=not (o.progress and sys.stderr.isatty())):
+            clock.mark("prepare")
             w = walk(o, tch, nv_dir, posture, t_store, o.out / f"start{c.index}", f"start {c.index}", cond=c, pictures=False)
+            clock.mark("acceptance: HIL walks")
             w.summary["start_heading_deg"] = c.heading_deg
             ok, why = w.verdict(o.walk_m)
             walks.append(w)
@@ -737,7 +769,9 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
             if o.sim == "simspark":
                 _say(f"  start {c.index}: {server_line(w)}")
             if o.compare_open_loop:
+                clock.mark("acceptance: HIL walks")
                 r = open_loop(o, tch, c, w.phase0)
+                clock.mark("acceptance: open-loop teacher")
                 ol = (f"25 m in {r.t_goal:.2f} s ({GOAL_M / r.t_goal:.3f} m/s), lateral drift {r.lateral_at_goal:+.2f} m"
                       if r.t_goal else f"{r.distance:.2f} m in {r.duration:.2f} s")
                 how = "open loop" if o.heading_reflex is None else "with the reflex's double model (teachers.heading)"
@@ -747,12 +781,17 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
                                           "distance": r.distance, "duration": r.duration}
             if not ok and acceptance_fails:
                 rc = 1
+        clock.mark("acceptance: HIL walks")
         acceptance_plot(walks, o.out / "acceptance_paths.png", max_drift)
+        clock.mark("acceptance: figure")
         passed = sum(w.verdict(o.walk_m)[0] for w in walks)
         best = max(walks, key=lambda w: w.speed if w.reached and not w.fell else 0.0)
         report["acceptance"] = {"starts": [_walk_json(w) for w in walks], "passed": passed,
                                 "best_speed": best.speed}
         _say(f"demo: acceptance {passed}/{len(walks)} passed; best speed {best.speed:.3f} m/s ({best.label})")
+    clock.mark("prepare")
+    report["stage_wall_s"] = clock.stages
+    _say("demo: stage times (wall): " + clock.line())
     name = "demo.json" if (do_learn or do_walk) else "acceptance.json"   # acceptance alone keeps demo.json
     with signals.deferred():
         atomic.write_text(o.out / name, json.dumps(report, indent=2, default=str) + "\n")

@@ -30,6 +30,7 @@ import numpy as np
 from sim.bus.buslog import BusLog
 from sim.bus.nodes import BusNodes, SensorFrame
 from sim.bus.protocol import FC_HB, HB_PREOP, NMT_START, NODE_CTRL, FrameError, Protocol, sync_next
+from sim.bus.udp_loopback import RxFrame
 
 ID_HB_CTRL = FC_HB + NODE_CTRL
 
@@ -333,7 +334,10 @@ class LockstepDriver:
                 self.stats.preop_heartbeats += 1  # wall-clock paced before the first tick: not logged
                 continue
             self.stats.frames_rx += 1
-            self.log.frame(m, rx=True)
+            if self._fast and type(m) is RxFrame:
+                self.bus.log_last(self.log.c_log)   # type: ignore[attr-defined]  # C: the frame just taken
+            else:
+                self.log.frame(m, rx=True)
             try:
                 d = self.proto.decode(m)
             except FrameError as exc:

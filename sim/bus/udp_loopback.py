@@ -223,6 +223,10 @@ class LoopbackUdpBus(can.BusABC):
         if n != len(data):
             raise can.CanOperationError("udp bus: short send")
 
+    def log_last(self, log: Any) -> None:
+        """Logs the frame recv_fast() returned last (an RxFrame) into `log` (bf_log_t *) as received."""
+        self._lib.bf_log_frame(log, self._cf, 1)
+
     @property
     def own_dropped_total(self) -> int:
         return self.own_dropped + (int(self._c.own_dropped) if self._c is not None else 0)

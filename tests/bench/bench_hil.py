@@ -8,6 +8,11 @@ here carry the simulator too, under their own names:
   hil_sim_rtt_p50_udp_us, hil_sim_rtt_p99_udp_us   SYNC sent -> CTRL_STATUS received, wall, UDP bus
   hil_sim_ticks_per_s_udp                          lockstep ticks per wall second (physics included)
   hil_sim_realtime_factor_udp                      simulated seconds per wall second
+  hil_sim_cpu_us_per_tick_udp                      the simulator process's CPU per tick (a loaded machine
+                                                   inflates wall figures, this one less), anchored to
+  hil_sim_cpu_us_per_tick_udp_python               the same run on the Python per-frame path (CPGWALK_BUS_FAST=0)
+  hil_firmware_cpu_us_per_tick_udp                 the firmware process's CPU per tick (its CANopen boot included)
+The anchors: issue 15's 521 ticks/s (10.4x real time) before the C per-frame path (sim/bus/fastpath.py).
   hil_peer_kill_detect_ms                          firmware SIGKILLed mid-run -> the HIL's error line
   hil_peer_freeze_detect_ms                        firmware SIGSTOPped (alive, silent) -> the error line
   hil_sim_rtt_p50_vcan_us, hil_sim_rtt_p99_vcan_us over vcan0 (natively, or in the QEMU guest under
@@ -39,16 +44,34 @@ def main() -> int:
     port = 57000 + os.getpid() % 1000
     with tempfile.TemporaryDirectory(prefix="bench_hil_") as tmp:
         t = Path(tmp)
-        res = run_hil(RunConfig(scenario="play", teacher=walk, seconds=10.0, bus="udp", port=port,
-                                out=t / "play", pictures=False, progress=False))
-        if not res.ok:
-            print(f"bench_hil: play run failed: {res.error}", file=sys.stderr)
-            return 1
-        s = res.summary
-        report("hil_sim_rtt_p50_udp_us", round(s["rtt_p50_us"], 1), "us")
-        report("hil_sim_rtt_p99_udp_us", round(s["rtt_p99_us"], 1), "us")
-        report("hil_sim_ticks_per_s_udp", round(s["ticks_per_wall_s"], 1), "ticks/s")
-        report("hil_sim_realtime_factor_udp", round(s["ticks_per_wall_s"] * 0.02, 2), "x")
+        runs = {}
+        for path, fast in (("python", "0"), ("c", "1")):   # the same run on both per-frame paths
+            old = os.environ.get("CPGWALK_BUS_FAST")
+            os.environ["CPGWALK_BUS_FAST"] = fast
+            try:
+                res = run_hil(RunConfig(scenario="play", teacher=walk, seconds=10.0, bus="udp", port=port,
+                                        out=t / f"play_{path}", pictures=False, progress=False))
+            finally:
+                if old is None:
+                    os.environ.pop("CPGWALK_BUS_FAST", None)
+                else:
+                    os.environ["CPGWALK_BUS_FAST"] = old
+            if not res.ok:
+                print(f"bench_hil: play run ({path} path) failed: {res.error}", file=sys.stderr)
+                return 1
+            runs[path] = res.summary
+        s, py = runs["c"], runs["python"]
+        report("hil_sim_rtt_p50_udp_us", round(s["rtt_p50_us"], 1), "us", f"{py['rtt_p50_us']:.1f} us python path")
+        report("hil_sim_rtt_p99_udp_us", round(s["rtt_p99_us"], 1), "us", f"{py['rtt_p99_us']:.1f} us python path")
+        report("hil_sim_ticks_per_s_udp", round(s["ticks_per_wall_s"], 1), "ticks/s",
+               f"521 ticks/s issue 15; {py['ticks_per_wall_s']:.1f} ticks/s python path now")
+        report("hil_sim_realtime_factor_udp", round(s["ticks_per_wall_s"] * 0.02, 2), "x",
+               f"10.4 x issue 15; {py['ticks_per_wall_s'] * 0.02:.2f} x python path now")
+        report("hil_sim_cpu_us_per_tick_udp", s["cpu_us_per_tick"], "us", f"{py['cpu_us_per_tick']} us python path")
+        report("hil_sim_cpu_us_per_tick_udp_python", py["cpu_us_per_tick"], "us")
+        report("hil_firmware_cpu_us_per_tick_udp", round(s["firmware_cpu_s"] / s["ticks"] * 1e6, 1), "us",
+               f"{py['firmware_cpu_s'] / py['ticks'] * 1e6:.1f} us python path")
+        print(f"bench_hil: load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores", file=sys.stderr, flush=True)
         for name, sig in (("hil_peer_kill_detect_ms", signal.SIGKILL), ("hil_peer_freeze_detect_ms", signal.SIGSTOP)):
             r = run_hil(RunConfig(scenario="stand", seconds=10.0, bus="udp", port=port + 1, out=t / name,
                                   pictures=False, progress=False, kill_firmware_at=50, kill_signal=int(sig)))
