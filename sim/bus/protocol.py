@@ -187,6 +187,7 @@ class Protocol:
         self._msg: dict[str, Any] = {}
         # the hot path: the raw values of a plain message by shifts and masks (cantools' bits)
         self._fast_dec: dict[int, tuple[tuple[str, int, int, int, _Sig], ...]] = {}
+        self._fast_enc: dict[str, tuple[tuple[str, int, int, int, int, Any], ...]] = {}   # saturate=True only
         for m in self.db.messages:
             if m.is_extended_frame:
                 raise ProtocolError(f"{self.path}: {m.name}: extended identifiers are not used by the protocol")
@@ -211,6 +212,10 @@ class Protocol:
             fast = _fast_decoder(m, sigs)
             if fast is not None:
                 self._fast_dec[m.frame_id] = fast
+                self._fast_enc[m.name] = tuple(
+                    (cs.name, cs.start, (1 << cs.length) - 1, -(1 << (cs.length - 1)) if cs.is_signed else 0,
+                     (1 << (cs.length - 1)) - 1 if cs.is_signed else (1 << cs.length) - 1, cs.conversion)
+                    for cs in m.signals)
         self._check()
         self.joints = self._joint_table()
         self.joint_names = tuple(j.name for j in self.joints)
@@ -320,6 +325,25 @@ class Protocol:
                     lo = s.raw_min * s.scale + s.offset
                     hi = s.raw_max * s.scale + s.offset
                     vals[s.name] = lo if v < lo else hi if v > hi else v
+            fast = self._fast_enc.get(name)
+            if fast is not None:
+                # the hot path (sensor TPDOs): cantools' own conversion of each value, the bits
+                # placed here; anything unusual (a missing or NaN value, a raw value outside its
+                # bits) goes to cantools, which says what
+                try:
+                    x = 0
+                    for sname, shift, mask, rlo, rhi, conv in fast:
+                        v = vals[sname]
+                        if not isinstance(v, (int, float)):
+                            raise TypeError(sname)
+                        r = conv.numeric_scaled_to_raw(v)
+                        if not (rlo <= r <= rhi) or not isinstance(r, int):
+                            raise ValueError(sname)
+                        x |= (r & mask) << shift
+                    return can.Message(arbitration_id=info.frame_id, data=x.to_bytes(info.length, "little"),
+                                       is_extended_id=False, dlc=info.length, timestamp=timestamp)
+                except (KeyError, TypeError, ValueError, OverflowError):
+                    pass
         try:
             # saturated values are in range by construction: skip cantools' second range check
             data = self._msg[name].encode(vals, strict=not saturate)

@@ -190,3 +190,35 @@ def test_udp_batch_is_python_cans_datagrams() -> None:
         raw.close()
         a.shutdown()
         b.shutdown()
+
+
+def test_fast_saturating_encode_equals_cantools() -> None:
+    """Protocol.encode(saturate=True) places the bits itself for plain messages: the same bytes as
+    cantools, also for values far outside the range, and cantools' error for what it refuses."""
+    p = Protocol()
+    rng = random.Random(5)
+    assert {"IMU_GYRO", "IMU_ACCEL", "FOOT_R", "FOOT_L"} <= set(p._fast_enc)
+    for name, info in p.by_name.items():
+        fast = p._fast_enc.get(name)
+        if fast is None:
+            continue
+        for _ in range(200):
+            vals: dict[str, Any] = {}
+            for sg in info.signals:
+                lo, hi = sg.raw_min * sg.scale + sg.offset, sg.raw_max * sg.scale + sg.offset
+                vals[sg.name] = rng.choice([lo, hi, rng.uniform(lo, hi), rng.uniform(2 * lo - hi, 2 * hi - lo),
+                                            int(round(rng.uniform(lo, hi))), float("nan"), float("inf")])
+            if rng.random() < 0.05:
+                vals.pop(info.signals[0].name)
+            out = []
+            for enc in (fast, None):
+                if enc is None:
+                    del p._fast_enc[name]
+                try:
+                    m = p.encode(name, vals, saturate=True)
+                    out.append((bytes(m.data), m.dlc, m.arbitration_id))
+                except ValueError as exc:
+                    out.append(("error", str(exc)))
+                finally:
+                    p._fast_enc[name] = fast
+            assert out[0] == out[1], (name, vals)
