@@ -558,8 +558,9 @@ class BusNodes:
     def close_cycle(self, counter: int, q: np.ndarray) -> list[can.Message]:
         """Cycle `counter` ends: every operational drive latches its target. Returns EMCYs."""
         out: list[can.Message] = []
+        ql = q.tolist() if isinstance(q, np.ndarray) else [float(v) for v in q]   # Python floats, the same values
         for s in self.servos:
-            out += s.close_cycle(counter, float(q[s.joint.index]))
+            out += s.close_cycle(counter, ql[s.joint.index])
         for n in (self.imu, *self.feet):
             n.last_counter = counter
         return self._track(out)
@@ -568,12 +569,13 @@ class BusNodes:
         """After the step: following-error EMCYs, then the TPDOs of every operational node
         (servos in node order, IMU, right foot, left foot), all echoing `counter`."""
         out: list[can.Message] = []
+        q, dq, eff = (np.asarray(a, dtype=float).tolist() for a in (s.q, s.dq, s.effort))   # Python floats, the same values
         for sv in self.servos:
-            out += self._track(sv.check_following(float(s.q[sv.joint.index])))
+            out += self._track(sv.check_following(q[sv.joint.index]))
         for sv in self.servos:
             if sv.operational:
                 i = sv.joint.index
-                out.append(sv.state_frame(counter, float(s.q[i]), float(s.dq[i]), float(s.effort[i])))
+                out.append(sv.state_frame(counter, q[i], dq[i], eff[i]))
                 if sv.co.tpdo[1].valid:
                     out += sv.state_frames_extra()
         if self.imu.operational:
