@@ -49,8 +49,10 @@ def main() -> int:
             old = os.environ.get("CPGWALK_BUS_FAST")
             os.environ["CPGWALK_BUS_FAST"] = fast
             try:
+                # the CANopen master's timeouts made generous: a loaded machine must not end the boot
                 res = run_hil(RunConfig(scenario="play", teacher=walk, seconds=10.0, bus="udp", port=port,
-                                        out=t / f"play_{path}", pictures=False, progress=False))
+                                        out=t / f"play_{path}", pictures=False, progress=False,
+                                        fw_args=("--sdo-timeout-ms", "5000", "--bootup-timeout-ms", "20000")))
             finally:
                 if old is None:
                     os.environ.pop("CPGWALK_BUS_FAST", None)
