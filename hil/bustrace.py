@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Optional
 
 import can
 import numpy as np
@@ -65,10 +66,11 @@ class _Frame:
         self.timestamp, self.arbitration_id, self.data = timestamp, arbitration_id, data
 
 
-def read_frames(path: Path) -> list:
-    """The frames of a candump -L log. The lines the HIL writes (classic frames with a standard
-    id: `(t) chan III#DATA R|T`) are split here, ~10x faster than python-can's reader; a log with
-    any other line (extended, remote, error, FD) is read by python-can's CanutilsLogReader."""
+def read_frames(path: Path, ids: Optional[set[int]] = None) -> list:
+    """The frames of a candump -L log (only those with an id in `ids`, if given). The lines the HIL
+    writes (classic frames with a standard id: `(t) chan III#DATA R|T`) are split here, several
+    times faster than python-can's reader; a log with any other line (extended, remote, error, FD)
+    is read by python-can's CanutilsLogReader."""
     out: list = []
     with open(path, encoding="ascii", errors="replace") as f:
         for line in f:
@@ -76,21 +78,23 @@ def read_frames(path: Path) -> list:
             if len(p) != 4 or len(p[2]) < 4 or p[2][3] != "#" or p[3] not in ("R", "T") or p[0][:1] != "(":
                 if not p:
                     continue
-                return list(can.CanutilsLogReader(str(path)))
+                return _python_can(path, ids)
             try:
-                out.append(_Frame(float(p[0][1:-1]), int(p[2][:3], 16), bytes.fromhex(p[2][4:])))
+                fid = int(p[2][:3], 16)
+                if ids is None or fid in ids:
+                    out.append(_Frame(float(p[0][1:-1]), fid, bytes.fromhex(p[2][4:])))
             except ValueError:
-                return list(can.CanutilsLogReader(str(path)))   # python-can says what is wrong
+                return _python_can(path, ids)   # python-can says what is wrong
     return out
+
+
+def _python_can(path: Path, ids: Optional[set[int]]) -> list:
+    return [m for m in can.CanutilsLogReader(str(path)) if ids is None or m.arbitration_id in ids]
 
 
 def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None = None) -> BusTrace:
     path = Path(path)
     proto = proto or Protocol()
-    try:
-        msgs = read_frames(path)
-    except (OSError, ValueError) as exc:
-        raise BusLogError(f"{path}: cannot read the bus log: {exc}") from None
     id_sync = proto.by_name["SYNC"].frame_id
     id_status = proto.by_name["CTRL_STATUS"].frame_id
     id_teach = proto.by_name["CTRL_TEACH"].frame_id
@@ -98,6 +102,10 @@ def read_bus_log(path: str | Path, tick_s: float = 0.02, proto: Protocol | None 
     id_gyro = proto.by_name["IMU_GYRO"].frame_id
     cmd_ids = {i.frame_id for i in proto.by_name.values() if i.kind == "servo_cmd"}
     wanted = cmd_ids | {id_sync, id_status, id_teach, id_cmd, id_gyro}
+    try:
+        msgs = read_frames(path, wanted)
+    except (OSError, ValueError) as exc:
+        raise BusLogError(f"{path}: cannot read the bus log: {exc}") from None
 
     ts: list[float] = []
     tgt: list[np.ndarray] = []

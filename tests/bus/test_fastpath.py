@@ -222,3 +222,28 @@ def test_fast_saturating_encode_equals_cantools() -> None:
                 finally:
                     p._fast_enc[name] = fast
             assert out[0] == out[1], (name, vals)
+
+
+def test_log_read_back_as_python_can_reads_it(tmp_path: Path) -> None:
+    """hil.bustrace.read_frames (its own line split) against python-can's CanutilsLogReader: a
+    plain HIL log, one with extended/remote/error lines (python-can reads it), an id filter, and
+    a corrupt line (python-can's error)."""
+    from hil.bustrace import BusLogError, read_bus_log, read_frames
+    rng = random.Random(6)
+    plain = [m for m in _frames(rng, 3000) if not m.is_extended_id and not m.is_remote_frame]
+    for name, msgs in (("plain", plain), ("mixed", _frames(rng, 3000))):
+        lg = BusLog(tmp_path / f"{name}.log", channel="udp0")
+        for k, m in enumerate(msgs):
+            lg.cycle(0.02 * (k // 30))
+            lg.frame(m, rx=bool(k % 2))
+        lg.commit()
+        want = list(can.CanutilsLogReader(str(tmp_path / f"{name}.log")))
+        ids = {m.arbitration_id for m in want[::7]}
+        for got, exp in ((read_frames(tmp_path / f"{name}.log"), want),
+                         (read_frames(tmp_path / f"{name}.log", ids), [m for m in want if m.arbitration_id in ids])):
+            assert [(f.timestamp, f.arbitration_id, bytes(f.data), f.is_extended_id, f.is_remote_frame) for f in got] == \
+                [(m.timestamp, m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_remote_frame) for m in exp]
+    bad = tmp_path / "bad.log"
+    bad.write_text("(0.000100) udp0 080#01 T\n(0.000200) udp0 18G#00 R\n")
+    with pytest.raises(BusLogError, match="bad.log: cannot read the bus log"):
+        read_bus_log(bad)
