@@ -599,6 +599,7 @@ class StageClock:
         self.stages: dict[str, float] = {}
         self._t = time.perf_counter()
         self._carry = 0.0
+        self.printed = False
 
     def mark(self, name: str, part: Optional[float] = None) -> None:
         now = time.perf_counter()
@@ -609,14 +610,24 @@ class StageClock:
         self._t = now
 
     def line(self) -> str:
-        total = sum(self.stages.values())
-        return ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) + f"; total {total:.1f} s"
+        return ", ".join(f"{k} {v:.1f} s" for k, v in self.stages.items()) + f"; total {sum(self.stages.values()):.1f} s"
 
 
 def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
              acceptance_fails: bool = False) -> tuple[int, dict[str, Any]]:
     """The demo; returns (exit status, the report of demo.json). A failed acceptance start makes
-    the status 1 only with acceptance_fails (python -m hil acceptance); the demo reports it."""
+    the status 1 only with acceptance_fails (python -m hil acceptance); the demo reports it.
+    The stage times are printed at the end, also of a demo that fails."""
+    clock = StageClock()
+    try:
+        return _run_demo(o, clock, do_learn, do_walk, acceptance_fails)
+    finally:
+        if not clock.printed and clock.stages:
+            _say("demo: stage times so far (wall): " + clock.line())
+
+
+def _run_demo(o: DemoOptions, clock: "StageClock", do_learn: bool, do_walk: bool,
+              acceptance_fails: bool) -> tuple[int, dict[str, Any]]:
     from sim import render
     from sim.record import load_recording
     from teachers.playback import LoopedTeacher
@@ -626,7 +637,6 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
 
     from hil.run import RunConfig
     from teachers.teacher_file import check_ticks
-    clock = StageClock()
     src = _teacher(o.teacher)   # its metadata are checked as it is read (teachers/metadata.py)
     check_ticks(src, RunConfig.tick_s)   # before anything is written: the controller's tick
     o.out.mkdir(parents=True, exist_ok=True)
@@ -792,6 +802,7 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     clock.mark("prepare")
     report["stage_wall_s"] = clock.stages
     _say("demo: stage times (wall): " + clock.line())
+    clock.printed = True
     name = "demo.json" if (do_learn or do_walk) else "acceptance.json"   # acceptance alone keeps demo.json
     with signals.deferred():
         atomic.write_text(o.out / name, json.dumps(report, indent=2, default=str) + "\n")
