@@ -16,7 +16,7 @@ from __future__ import annotations
 import pathlib
 import re
 from dataclasses import dataclass
-from typing import Any, Mapping
+from typing import Any, Mapping, Optional
 
 import can
 import cantools
@@ -130,6 +130,37 @@ class Decoded:
     values: dict[str, Any]   # physical values (float; int for unscaled signals)
 
 
+_DBC_CACHE: dict[tuple[str, int, int], Any] = {}
+
+
+def _load_dbc(path: pathlib.Path) -> Any:
+    """cantools' database of the DBC, parsed once per process and file version (a parse takes
+    ~0.5 s; a demo builds a Protocol for every run and every log it reads). Read-only here."""
+    st = path.stat()
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    db = _DBC_CACHE.get(key)
+    if db is None:
+        db = cantools.database.load_file(str(path), strict=True)
+        _DBC_CACHE.clear()
+        _DBC_CACHE[key] = db
+    return db
+
+
+def _fast_decoder(m: Any, sigs: list[_Sig]) -> Optional[tuple[tuple[str, int, int, int, _Sig], ...]]:
+    """(name, shift, mask, sign bit, _Sig) per signal of a message cantools would decode bit by
+    bit the same way: not multiplexed, every signal a little-endian integer (tests/fwbus/test_codec.py
+    compares with cantools). None otherwise (cantools decodes it)."""
+    if m.is_multiplexed() or not m.signals:
+        return None
+    out = []
+    for cs, s in zip(m.signals, sigs):
+        if cs.byte_order != "little_endian" or cs.is_float or cs.start + cs.length > 8 * m.length:
+            return None
+        mask = (1 << cs.length) - 1
+        out.append((cs.name, cs.start, mask, (1 << (cs.length - 1)) if cs.is_signed else 0, s))
+    return tuple(out)
+
+
 def _kind_of(name: str) -> str:
     for prefix, kind in (("SERVO_STATE_", "servo_state"), ("SERVO_CMD_", "servo_cmd"), ("EMCY_", "emcy"),
                          ("HB_", "hb"), ("SDO_REQ_", "sdo_req"), ("SDO_RESP_", "sdo_resp")):
@@ -146,7 +177,7 @@ class Protocol:
     def __init__(self, path: str | pathlib.Path = DBC_PATH) -> None:
         self.path = pathlib.Path(path)
         try:
-            self.db = cantools.database.load_file(str(self.path), strict=True)
+            self.db = _load_dbc(self.path)
         except FileNotFoundError:
             raise ProtocolError(f"{self.path}: protocol description (DBC) not found") from None
         except Exception as exc:  # cantools raises several kinds; all mean "not a usable DBC"
@@ -154,6 +185,9 @@ class Protocol:
         self.by_id: dict[int, MsgInfo] = {}
         self.by_name: dict[str, MsgInfo] = {}
         self._msg: dict[str, Any] = {}
+        # the hot path: the raw values of a plain message by shifts and masks (cantools' bits)
+        self._fast_dec: dict[int, tuple[tuple[str, int, int, int, _Sig], ...]] = {}
+        self._fast_enc: dict[str, tuple[tuple[str, int, int, int, int, Any], ...]] = {}   # saturate=True only
         for m in self.db.messages:
             if m.is_extended_frame:
                 raise ProtocolError(f"{self.path}: {m.name}: extended identifiers are not used by the protocol")
@@ -175,6 +209,13 @@ class Protocol:
             self.by_id[m.frame_id] = info
             self.by_name[m.name] = info
             self._msg[m.name] = m
+            fast = _fast_decoder(m, sigs)
+            if fast is not None:
+                self._fast_dec[m.frame_id] = fast
+                self._fast_enc[m.name] = tuple(
+                    (cs.name, cs.start, (1 << cs.length) - 1, -(1 << (cs.length - 1)) if cs.is_signed else 0,
+                     (1 << (cs.length - 1)) - 1 if cs.is_signed else (1 << cs.length) - 1, cs.conversion)
+                    for cs in m.signals)
         self._check()
         self.joints = self._joint_table()
         self.joint_names = tuple(j.name for j in self.joints)
@@ -284,6 +325,25 @@ class Protocol:
                     lo = s.raw_min * s.scale + s.offset
                     hi = s.raw_max * s.scale + s.offset
                     vals[s.name] = lo if v < lo else hi if v > hi else v
+            fast = self._fast_enc.get(name)
+            if fast is not None:
+                # the hot path (sensor TPDOs): cantools' own conversion of each value, the bits
+                # placed here; anything unusual (a missing or NaN value, a raw value outside its
+                # bits) goes to cantools, which says what
+                try:
+                    x = 0
+                    for sname, shift, mask, rlo, rhi, conv in fast:
+                        v = vals[sname]
+                        if not isinstance(v, (int, float)):
+                            raise TypeError(sname)
+                        r = conv.numeric_scaled_to_raw(v)
+                        if not (rlo <= r <= rhi) or not isinstance(r, int):
+                            raise ValueError(sname)
+                        x |= (r & mask) << shift
+                    return can.Message(arbitration_id=info.frame_id, data=x.to_bytes(info.length, "little"),
+                                       is_extended_id=False, dlc=info.length, timestamp=timestamp)
+                except (KeyError, TypeError, ValueError, OverflowError):
+                    pass
         try:
             # saturated values are in range by construction: skip cantools' second range check
             data = self._msg[name].encode(vals, strict=not saturate)
@@ -307,6 +367,18 @@ class Protocol:
             return Decoded(info.name, info.kind, 0, {"counter": None})
         if len(data) != info.length:
             raise FrameError("length", fid, f"{info.name}: {len(data)} bytes, expected {info.length}")
+        fast = self._fast_dec.get(fid)
+        if fast is not None:
+            x = int.from_bytes(data, "little")
+            values = {}
+            for name, shift, mask, sign, s in fast:
+                r = (x >> shift) & mask
+                if r & sign:
+                    r -= mask + 1
+                if r < s.raw_min or r > s.raw_max:
+                    raise FrameError("range", fid, f"{info.name}.{s.name}: raw {r} outside [{s.raw_min}, {s.raw_max}]")
+                values[name] = r if s.is_int else r * s.scale + s.offset
+            return Decoded(info.name, info.kind, info.node, values)
         try:
             raw = self._msg[info.name].decode(data, decode_choices=False, scaling=False)
         except Exception as exc:
