@@ -74,6 +74,7 @@ import numpy as np
 
 from hil import outputs, signals
 from sim.base.paths import REPO_ROOT
+from sim.base.robot import TICK_S
 
 GOAL_M = 25.0
 MAX_DRIFT_M = 1.5

@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from hil.run import RunConfig, run_hil
     from sim.bus import fastpath
-    from sim.bus.protocol import REPO_ROOT
+    from sim.base.paths import REPO_ROOT
     with tempfile.TemporaryDirectory(prefix="profile_hil_") as tmp:
         cfg = RunConfig(scenario=args.scenario, seconds=args.seconds, bus="udp", port=args.port, out=Path(tmp),
                         teacher=REPO_ROOT / "sim/examples/example_walk6.csv" if args.scenario == "play" else None,

@@ -41,7 +41,7 @@ def _digest(path: Path) -> dict[str, Any]:
 
 def scenarios(tmp: Path, port: int) -> list[tuple[str, Callable[[], tuple[Path, dict[str, Any]]]]]:
     from hil.run import RunConfig, run_hil
-    from sim.bus.protocol import REPO_ROOT
+    from sim.base.paths import REPO_ROOT
     walk6 = REPO_ROOT / "teachers" / "walk6.csv"
     nv = tmp / "nv"
 
