@@ -89,7 +89,7 @@ def core_sources() -> list[Path]:
 def digest(defines: dict[str, int], extra_files: tuple[Path, ...] = ()) -> str:
     """Content hash of the core sources, this file, extra_files, the flags and the platform."""
     h = hashlib.sha256()
-    files = set(core_sources()) | {CORE / n for n in HEADERS} | {CORE / "sources.mk", Path(__file__)}
+    files = set(core_sources()) | set(CORE.glob("*.h")) | {CORE / "sources.mk", Path(__file__)}
     for p in sorted(files | set(extra_files)):
         h.update(p.name.encode())
         h.update(p.read_bytes())

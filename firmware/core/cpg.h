@@ -114,7 +114,7 @@ extern "C" {
 #define CPG_E_BLOB (-8)      /* cpg_import: not a parameter blob (bad magic) */
 #define CPG_E_LAYOUT (-9)    /* unknown layout */
 /* cpg_import refusals, one reason each (cpg_strerror() says it in words; the bounds are derived
- * in cpg.c, "export / import"): */
+ * in cpg_params.c): */
 #define CPG_E_BLOB_VERSION (-10)   /* another format version */
 #define CPG_E_BLOB_CHECKSUM (-11)  /* the Fletcher-32 does not match: corrupt */
 #define CPG_E_BLOB_LAYOUT (-12)    /* learned with the other layout */
@@ -224,7 +224,15 @@ typedef struct {
     uint32_t check;
 } cpg_params_t;
 
-/* The whole controller state. Treat as opaque; read it through cpg_get_status(). */
+/* The whole controller state. Its layout is in this header so that the caller can allocate it
+ * (static, or on its stack: there is no heap). What a caller may read directly, never write:
+ *   cfg      the configuration cpg_init() accepted (cfg.n_joints: the length of teach/out);
+ *   mode     cpg_mode_t, the same as cpg_tick() returns and cpg_status_t.mode;
+ *   osc[j]   oscillator j's state: cpg_osc_output(&c->osc[0]) is the two-layer generator's (the
+ *            per-joint layout's joint j's) rhythm, for plots (hil/shadow.py, teachers/learn.py).
+ * Everything else is the state machine's own: status through cpg_get_status() /
+ * cpg_get_joint_status(), changes only through the functions below. (The white-box tests in
+ * tests/firmware read more; nothing else does.) */
 typedef struct {
     cpg_config_t cfg;
     fix_ctx_t fx;
@@ -312,7 +320,7 @@ int cpg_get_joint_status(const cpg_t *c, unsigned j, cpg_status_t *s);
 int cpg_export(const cpg_t *c, cpg_params_t *p);
 /* Checks a blob against an initialised c without touching either: the header, the checksum, the
  * configuration it was learned with (layout, joints, harmonics, sub-step) and every field against
- * the invariants the core relies on (cpg.c, "export / import"). Returns CPG_OK or the first
+ * the invariants the core relies on (cpg_params.c). Returns CPG_OK or the first
  * reason found (a CPG_E_BLOB* code); *index (if not NULL) is set to the oscillator or joint the
  * reason is about, or -1. */
 int cpg_check_params(const cpg_t *c, const cpg_params_t *p, int *index);

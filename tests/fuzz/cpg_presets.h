@@ -29,7 +29,7 @@ static inline void cpg_preset(unsigned k, cpg_t *c)
 }
 
 /* Fletcher-32 over the blob before `check`, as cpg.h specifies it (written here again, not
- * taken from cpg.c: it checks the specification too) */
+ * taken from cpg_params.c: it checks the specification too) */
 static inline uint32_t blob_fletcher32(const cpg_params_t *p)
 {
     const uint8_t *b = (const uint8_t *)p;

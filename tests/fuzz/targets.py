@@ -61,7 +61,7 @@ TARGETS = {t.name: t for t in (
     Target("can_codec", "c", 200_000, 240, "CAN frame codec (firmware/proto)"),
     Target("udp_wire", "c", 200_000, 512, "python-can UDP datagram decoder (firmware/port/host/udp_wire.c)"),
     Target("ctrl_app", "c", 20_000, 1200, "controller application on a frame stream (firmware/app)"),
-    Target("cpg_import", "c", 40_000, 1800, "parameter blob import (firmware/core/cpg.c cpg_import)"),
+    Target("cpg_import", "c", 40_000, 1800, "parameter blob import (firmware/core/cpg_params.c cpg_import)"),
     Target("param_file", "c", 5_000, 1700, "host port's parameter file reader + import (host_nv.c)"),
     Target("sexp", "python", 10_000, 4096, "server stream framing + S-expression parser (sim/simspark/sexp.py)"),
     Target("perception", "python", 5_000, 4096, "perception decoder (sim/simspark/perception.py)"),

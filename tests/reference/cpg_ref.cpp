@@ -1,6 +1,6 @@
 // cpg_ref.cpp - double-precision reference model of the cpgwalk CPG (firmware/core), the oracle
 // the fixed-point core is tested against. Same equations, same discrete steps, same state
-// machine and decisions as firmware/core/cpg.c, written independently in double with Eigen:
+// machine and decisions as firmware/core/cpg*.c, written independently in double with Eigen:
 // the generator state is an Eigen::Vector4d, the readout weights a matrix W (joints x basis) and
 // the readout one product W * b. Where the core avoids division, sqrt and trig (Newton
 // reciprocals, Taylor rotors), this model simply divides, takes std::sqrt and std::polar.
@@ -28,7 +28,7 @@ constexpr double kHMin = 1024.0 / kQ27, kHMax = 0.5;
 constexpr unsigned kEmaShift = 8, kBlendShift = 6, kProbeSkip = 3, kProbeCycles = 2, kTrimMinTicks = 256, kTrimRounds = 1;
 constexpr double kFLimit = 4.0;
 constexpr double kSeedConst = 8.92112; // 2 pi / 0.70431
-// per-joint schedule (cpg.c PJ_*)
+// per-joint schedule (cpg_perjoint.c PJ_*)
 constexpr unsigned kPjFar = 3, kPjBoostShift = 2, kPjFreeSkip = 2, kPjFreeCycles = 2, kPjTrimRounds = 2;
 
 double q27(int32_t v) { return static_cast<double>(v) / kQ27; }

@@ -1,5 +1,5 @@
 /*
- * cpg_import - the CPG's import of a stored parameter blob (firmware/core/cpg.c, cpg_import) into
+ * cpg_import - the CPG's import of a stored parameter blob (firmware/core/cpg_params.c, cpg_import) into
  * one of the preset controllers (cpg_presets.h). Input: byte 0 = preset (bits 0-1, 3 = 0) and
  * bit 7 "recompute the checksum" (so mutations get past it to the field checks); then the blob,
  * zero-padded or cut to sizeof(cpg_params_t); then any number of 6-byte patches (a 16-bit word
