@@ -1,4 +1,4 @@
 # The Linux host program build/firmware/host/cpgwalk-fw (firmware/Makefile builds it with the core,
 # the codec and the application). Paths are relative to this directory.
-HOST_SRCS := host_main.c host_bus.c host_nv.c udp_wire.c
-HOST_HDRS := host_bus.h host_nv.h udp_wire.h
+HOST_SRCS := host_main.c host_cli.c host_port.c host_store.c host_run.c host_bus.c host_nv.c udp_wire.c
+HOST_HDRS := host_port.h host_cli.h host_store.h host_run.h host_bus.h host_nv.h udp_wire.h
