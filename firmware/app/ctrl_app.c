@@ -152,18 +152,19 @@ int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
     }
     if (cpg_init(&c->cpg, &cc) != CPG_OK)
         return CTRL_E_CPG;
-    hc.gain_q24 = cfg->hdg.gain_q24;
-    hc.gain_i_q24 = cfg->hdg.gain_i_q24;
-    hc.u_max_q27 = cfg->hdg.u_max_q27;
+    hc = cfg->hdg;
     hc.tick_us = cfg->tick_us;
     if (hdg_init(&c->hdg, &hc) != HDG_OK)
         return CTRL_E_CONFIG;
     c->hdg_on = (uint8_t)(hdg_active(&hc) ? 1u : 0u);
+    /* the joints it turns, the hip yaw-pitch joints, by name (both are in proto's table) */
+    c->hdg_joint[0] = (uint8_t)proto_joint_index("rlj1");
+    c->hdg_joint[1] = (uint8_t)proto_joint_index("llj1");
     c->hdg_slot[0] = c->hdg_slot[1] = 0xFFu;
     for (i = 0u; i < cfg->n_joints; i++) {
-        if (cfg->joint[i] == CTRL_JOINT_RLJ1)
+        if (cfg->joint[i] == c->hdg_joint[0])
             c->hdg_slot[0] = (uint8_t)i;
-        if (cfg->joint[i] == CTRL_JOINT_LLJ1)
+        if (cfg->joint[i] == c->hdg_joint[1])
             c->hdg_slot[1] = (uint8_t)i;
     }
     for (i = 0u; i < PROTO_N_SERVOS; i++)
@@ -571,7 +572,6 @@ static uint16_t q16_to_e3(int32_t v) /* Q15.16 -> 1e-3 units, >= 0, saturated */
  * turn one foot out on the hip yaw-pitch joints, around the CPG's output or the home posture */
 static void heading_reflex(ctrl_t *c, uint8_t prev)
 {
-    static const uint8_t lj1[2] = {CTRL_JOINT_RLJ1, CTRL_JOINT_LLJ1};
     int32_t u, off[2], base;
     unsigned s, j;
     const int fresh = c->gyro_seen && c->gyro.counter == prev;
@@ -587,7 +587,7 @@ static void heading_reflex(ctrl_t *c, uint8_t prev)
     }
     hdg_offsets(u, &off[0], &off[1]);
     for (s = 0u; s < 2u; s++) {
-        j = lj1[s];
+        j = c->hdg_joint[s];
         base = c->hdg_slot[s] != 0xFFu ? c->out_q27[c->hdg_slot[s]] : fix_from_pos_bus(&c->fx, c->cfg.home[j]);
         c->target[j] = clamp_joint(j, fix_to_pos_bus(&c->fx, fix_add(&c->fx, base, off[s])));
     }

@@ -57,9 +57,6 @@ extern "C" {
 #define CTRL_E_REFUSED (-4) /* ctrl_command: the command is not allowed in this state */
 
 #define CTRL_CMD_QUEUE 8u
-/* canonical indices of the joints the heading reflex turns: the hip yaw-pitch joints */
-#define CTRL_JOINT_RLJ1 10u
-#define CTRL_JOINT_LLJ1 16u
 /* frames of one tick: 22 servo targets, heartbeat, EMCY, NMT, command diag, diag, status, SYNC */
 #define CTRL_TX_MAX (PROTO_N_SERVOS + 7u)
 /* reasons a command is refused: PROTO_CMD_REFUSED_STATE .. _QUEUE (1..5) */
@@ -87,14 +84,6 @@ extern "C" {
 #define CTRL_RX_SYNC_DUP 2  /* the last tick's SYNC again: call ctrl_retransmit() (lockstep) */
 #define CTRL_RX_MALFORMED 3 /* counted and ignored */
 
-/* The heading reflex (hdg.h, reference teachers/heading.py). All 0 (the default) = off: then the
- * application behaves exactly as without it. Off too when both gains are 0, or u_max is 0. */
-typedef struct {
-    int32_t gain_q24;   /* rad of toe-out per rad of heading, 0..64 (Q7.24) */
-    int32_t gain_i_q24; /* rad of toe-out per rad s of integrated heading, 0..64 (Q7.24) */
-    int32_t u_max_q27;  /* the largest toe-out, 0..0.5 rad (Q4.27) */
-} ctrl_hdg_config_t;
-
 typedef struct {
     uint8_t layout;                 /* cpg_layout_t */
     uint8_t n_joints;               /* joints the CPG drives, 1..min(CPG_MAX_JOINTS, 22) */
@@ -109,7 +98,11 @@ typedef struct {
                                        where it is (the CPG's outputs hold) */
     int16_t home[PROTO_N_SERVOS];   /* posture before the CPG runs and for joints it does not
                                        drive, 1e-4 rad, inside the limits */
-    ctrl_hdg_config_t hdg;          /* heading reflex, off by default (all 0) */
+    hdg_config_t hdg;               /* the heading reflex (hdg.h, reference teachers/heading.py):
+                                       gain_q24, gain_i_q24, u_max_q27; all 0 (the default) =
+                                       off, and then the application behaves exactly as without
+                                       it (off too when both gains or u_max are 0). hdg.tick_us is
+                                       not read: ctrl_init() uses tick_us */
     uint8_t drive_fault_hold;       /* 1: a watched servo whose state says fault holds the posture
                                        (CTRL_HOLD_DRIVE, EMCY 0xFF20); default 0 */
 } ctrl_config_t;
@@ -138,6 +131,7 @@ typedef struct {
     hdg_t hdg;                      /* the heading reflex (used when hdg_on) */
     uint8_t hdg_on;                 /* cfg.hdg can give a nonzero output */
     uint8_t hdg_slot[2];            /* CPG joint index driving rlj1 / llj1, 0xFF: held at home */
+    uint8_t hdg_joint[2];           /* canonical index of rlj1 / llj1 (proto_joint_index) */
     uint8_t gyro_seen;              /* an IMU_GYRO frame has been latched */
     uint8_t started;                /* a tick has run */
     uint8_t counter;                /* SYNC counter of the last tick, 0 before the first */

@@ -136,7 +136,7 @@ int host_cli_decimal(const char *s, unsigned frac, int32_t max_fixed, int32_t *o
 }
 
 /* --heading-reflex GAIN,GAIN_I,U_MAX -> cfg->hdg */
-static int parse_heading(const char *opt, const char *s, ctrl_hdg_config_t *h)
+static int parse_heading(const char *opt, const char *s, hdg_config_t *h)
 {
     static const char *const names[3] = {"GAIN", "GAIN_I", "U_MAX"};
     char buf[128], *part[3], *comma;
