@@ -134,12 +134,6 @@ int32_t fix_ratio_u64(fix_ctx_t *ctx, uint64_t a, uint64_t b)
     return fix_div(ctx, (int32_t)a, (int32_t)b);
 }
 
-int32_t fix_recip_step(fix_ctx_t *ctx, int32_t x, int32_t y)
-{
-    int32_t t = fix_mul(ctx, x, y);
-    return fix_mul(ctx, y, fix_sub(ctx, (int32_t)2 << FIX_FRAC, t));
-}
-
 /* 1/sqrt(r) for r in [0.25, 1) in Q30, result in Q30 (1, 2]: quadratic seed (max relative error
  * 6.2 %) then three Newton steps z <- z (3 - r z^2) / 2 (errors 5.6e-3, 4.7e-5, 3e-9). */
 static int64_t rsqrt_q30(int64_t r)
@@ -152,15 +146,6 @@ static int64_t rsqrt_q30(int64_t r)
         z = fix_rshift_round64(z * ((int64_t)3 * ((int64_t)1 << 30) - rz2), 31);
     }
     return z;
-}
-
-int32_t fix_rsqrt_norm(fix_ctx_t *ctx, int32_t r)
-{
-    if (r < ((int32_t)1 << 25) || r >= FIX_ONE) {
-        fix_count_overflow(ctx); /* outside the kernel's domain [0.25, 1) */
-        r = fix_clamp(r, (int32_t)1 << 25, FIX_ONE - 1);
-    }
-    return fix_sat(ctx, fix_rshift_round64(rsqrt_q30((int64_t)r << 3), 3));
 }
 
 int32_t fix_unit_ratio(fix_ctx_t *ctx, int32_t d, int32_t y)

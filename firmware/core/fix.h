@@ -56,12 +56,8 @@ FIX_INLINE int32_t fix_add(fix_ctx_t *ctx, int32_t a, int32_t b);
 FIX_INLINE int32_t fix_sub(fix_ctx_t *ctx, int32_t a, int32_t b);
 /* a * b in Q4.27: round((a*b) / 2^27), saturating. */
 FIX_INLINE int32_t fix_mul(fix_ctx_t *ctx, int32_t a, int32_t b);
-/* a * b / 2^shift, rounded, saturating; for mixed formats (shift 1..62). */
-FIX_INLINE int32_t fix_mul_shift(fix_ctx_t *ctx, int32_t a, int32_t b, unsigned shift);
 /* acc + a * b in Q4.27 (the product is rounded once, then added; saturating). */
 FIX_INLINE int32_t fix_mac(fix_ctx_t *ctx, int32_t acc, int32_t a, int32_t b);
-/* acc - a * b in Q4.27. */
-FIX_INLINE int32_t fix_msub(fix_ctx_t *ctx, int32_t acc, int32_t a, int32_t b);
 /* x * 2^-shift rounded (shift 0..31). */
 FIX_INLINE int32_t fix_shr(int32_t x, unsigned shift);
 FIX_INLINE int32_t fix_abs(fix_ctx_t *ctx, int32_t x);
@@ -84,20 +80,16 @@ int32_t fix_div_s64_u32(fix_ctx_t *ctx, int64_t num, uint32_t den);
 /* a / b in Q4.27 for two positive 64-bit quantities of the same unit (both are shifted down to
  * 31 significant bits); saturating. */
 int32_t fix_ratio_u64(fix_ctx_t *ctx, uint64_t a, uint64_t b);
-/* One Newton step of the reciprocal: refines y ~ 1/x to y (2 - x y). */
-int32_t fix_recip_step(fix_ctx_t *ctx, int32_t x, int32_t y);
 /* d / sqrt(d^2 + y^2) in Q4.27 (a value in [-1, 1]); 0 when both are 0. Inputs are scaled by a
  * power of two, then 1/sqrt is found by Newton steps z <- z (3 - r z^2) / 2 from a quadratic seed.
  * No sqrt, no division. */
 int32_t fix_unit_ratio(fix_ctx_t *ctx, int32_t d, int32_t y);
-/* 1/sqrt(r) for r in [0.25, 1) (Q4.27), the kernel of fix_unit_ratio. */
-int32_t fix_rsqrt_norm(fix_ctx_t *ctx, int32_t r);
 
 /* cos/sin of a small angle a (|a| <= 1 rad) by Taylor polynomials (not a trig call; error < 3e-9):
  * writes Q4.27 cos(a) to *c and sin(a) to *s. Used to build phase rotors, never per substep. */
 void fix_cos_sin_small(fix_ctx_t *ctx, int32_t a_q27, int32_t *c, int32_t *s);
 
-/* Bus units (int16 on the wire, see CONTRACT.md):
+/* Bus units (int16 on the wire, see firmware/CONTRACT.md):
  *   position 1e-4 rad/LSB, velocity 1e-3 rad/s/LSB, effort 1e-3 N m/LSB.
  * to-bus conversions round to nearest and saturate to int16 (counted); from-bus conversions are
  * exact-rounded and saturate to Q4.27 (counted; |velocity| or |effort| > 16 does not fit). */
@@ -144,19 +136,9 @@ static inline int32_t fix_mul(fix_ctx_t *ctx, int32_t a, int32_t b)
     return fix_sat(ctx, fix_rshift_round64((int64_t)a * b, FIX_FRAC));
 }
 
-static inline int32_t fix_mul_shift(fix_ctx_t *ctx, int32_t a, int32_t b, unsigned shift)
-{
-    return fix_sat(ctx, fix_rshift_round64((int64_t)a * b, shift));
-}
-
 static inline int32_t fix_mac(fix_ctx_t *ctx, int32_t acc, int32_t a, int32_t b)
 {
     return fix_sat(ctx, (int64_t)acc + fix_rshift_round64((int64_t)a * b, FIX_FRAC));
-}
-
-static inline int32_t fix_msub(fix_ctx_t *ctx, int32_t acc, int32_t a, int32_t b)
-{
-    return fix_sat(ctx, (int64_t)acc - fix_rshift_round64((int64_t)a * b, FIX_FRAC));
 }
 
 static inline int32_t fix_shr(int32_t x, unsigned shift)

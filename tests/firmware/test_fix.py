@@ -70,14 +70,11 @@ def test_mul_matches_exact_rounding_and_counts_saturation(core, a, b):
 
 @FIX
 @given(I32, I32, I32)
-def test_mac_msub(core, acc, a, b):
+def test_mac(core, acc, a, b):
     _, lib = core
     c = ctx(core)
     want, ovf = sat32(acc + rshift_round(a * b, 27))
     assert lib.fix_mac(c, acc, a, b) == want and c.overflow == ovf
-    c2 = ctx(core)
-    want, ovf = sat32(acc - rshift_round(a * b, 27))
-    assert lib.fix_msub(c2, acc, a, b) == want and c2.overflow == ovf
 
 
 @FIX
@@ -90,15 +87,6 @@ def test_add_sub_saturate(core, a, b):
     assert lib.fix_add(c, a, b) == s
     assert lib.fix_sub(c, a, b) == d
     assert c.overflow == o1 + o2
-
-
-@FIX
-@given(I32, st.integers(min_value=1, max_value=40))
-def test_mul_shift(core, a, s):
-    _, lib = core
-    c = ctx(core)
-    want, ovf = sat32(rshift_round(a * 12345, s))
-    assert lib.fix_mul_shift(c, a, 12345, s) == want and c.overflow == ovf
 
 
 @FIX
@@ -155,7 +143,6 @@ def test_recip_out_of_range_saturates(core):
     assert lib.fix_recip(c, 0) == 2**31 - 1
     assert c.overflow == 2
     assert lib.fix_recip(c, -ONE) == -ONE
-    assert lib.fix_recip_step(c, 2 * ONE, ONE // 2 + 1000) in range(ONE // 2 - 2, ONE // 2 + 2)
 
 
 @FIX
@@ -195,12 +182,18 @@ def test_unit_ratio(core, d, y):
     assert c.overflow == 0
 
 
-def test_rsqrt_norm_over_its_domain(core):
+def test_unit_ratio_over_its_kernels_domain(core):
+    """The inverse square root inside fix_unit_ratio sees r = D^2 + Y^2 in [0.25, 2) (the larger of
+    |D|, |Y| scaled to [0.5, 1)): swept here by the angle, at the ends and middle of that scale."""
     _, lib = core
     c = ctx(core)
-    r = np.linspace(0.25, 1.0, 2001)[:-1]
-    got = np.array([lib.fix_rsqrt_norm(c, int(round(v * ONE))) for v in r]) / ONE
-    assert np.max(np.abs(got * np.sqrt(np.round(r * ONE) / ONE) - 1.0)) < 3e-8
+    worst = 0.0
+    for m in (ONE // 2, 3 * ONE // 4, ONE - 1, 5, 12345):
+        for t in np.linspace(0.0, 1.0, 401):  # tan of the angle, 0..45 degrees
+            d, y = m, int(round(m * t))
+            got = lib.fix_unit_ratio(c, d, y) / ONE
+            worst = max(worst, abs(got - d / math.hypot(d, y)))
+    assert worst <= 1.5 / ONE
     assert c.overflow == 0
 
 
