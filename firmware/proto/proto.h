@@ -18,9 +18,9 @@
  * Nodes: 1..22 servos in SimSpark order (proto_joint_name), 23 IMU, 24 right foot, 25 left foot,
  * 32 the controller.
  *
- * Values are the raw integers of the wire (bus units, see CONTRACT.md): positions 1e-4 rad/LSB,
- * velocities 1e-3 rad/s/LSB, efforts 1e-3 N m/LSB, the rest as the DBC scales them. No floating
- * point, no heap, no globals except the constant node table.
+ * Values are the raw integers of the wire (bus units, firmware/CONTRACT.md): positions
+ * 1e-4 rad/LSB, velocities 1e-3 rad/s/LSB, efforts 1e-3 N m/LSB, the rest as the DBC scales them.
+ * No floating point, no heap, no globals except the constant node table.
  *
  * Every decoded frame is checked: standard id known, exact length, every signal inside the DBC's
  * [min, max] (for targets and teacher samples that is the joint's limit range). Anything else is

@@ -3,9 +3,9 @@
  * (tools/gen_vectors.py -> build/firmware/golden-vectors/vectors_<N>j.c) and linked into both the
  * Cortex-M images and the host build, so all of them see the very same bytes.
  *
- * Teacher samples are int16 in the bus's position unit (1e-4 rad/LSB, CONTRACT.md), i.e. what a
- * teacher node would send on CAN; the runner converts them with fix_from_pos_bus() like the
- * application does.
+ * Teacher samples are int16 in the bus's position unit (1e-4 rad/LSB, firmware/CONTRACT.md), i.e.
+ * what a teacher node would send on CAN; the runner converts them with fix_from_pos_bus() like
+ * the application does.
  */
 #ifndef GOLDEN_VECTORS_H
 #define GOLDEN_VECTORS_H

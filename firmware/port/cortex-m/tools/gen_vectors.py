@@ -5,7 +5,7 @@
 
 The teacher is a project teacher file (teachers/README.md, read with teachers.teacher_file), sampled
 once per controller tick: the file's step must equal the tick. Each sample is quantised to the bus's
-position unit (1e-4 rad/LSB, int16, CONTRACT.md), exactly what a teacher node would put on CAN, so the
+position unit (1e-4 rad/LSB, int16, firmware/CONTRACT.md), exactly what a teacher node would put on CAN, so the
 firmware sees the same integers on every target. With --joints 22 the teacher's joints are kept and
 the other NAO joints get a small deterministic periodic motion of the same gait phase (arms swinging
 against the legs, a little head and hip-roll sway), inside their joint limits; the teacher must have
