@@ -3,7 +3,7 @@
 #   make -C firmware TARGET=cortex-m4f   (or cortex-m0): cross builds, rules in port/cortex-m/cortex-m.mk
 #   make -C firmware clean
 # Every consumer takes the core's sources from core/sources.mk (CORE_SRCS), and every C file is
-# compiled with the strict flags below.
+# compiled with the strict flags of strict.mk (STRICT, their one definition).
 #
 # Plug-in points:
 #   - TARGET other than host: port/cortex-m/cortex-m.mk is included and its `cm-all` is built.
@@ -18,7 +18,7 @@ OUT  := $(ROOT)/build/firmware/$(TARGET)
 
 include $(FW)/core/sources.mk
 
-STRICT := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Werror
+include $(FW)/strict.mk
 
 .PHONY: all clean
 all:

@@ -20,6 +20,15 @@ def source_list(part: str, var: str) -> list[pathlib.Path]:
     return [FW / part / s for s in m.group(1).split()]
 
 
+def strict_flags() -> list[str]:
+    """The strict C flags of every firmware build (STRICT in firmware/strict.mk, their one definition)."""
+    mk = FW / "strict.mk"
+    m = re.search(r"^STRICT\s*:?=\s*(.+)$", mk.read_text(), re.M)
+    if not m:
+        raise RuntimeError(f"{mk}: no STRICT line")
+    return m.group(1).split()
+
+
 def build_firmware() -> pathlib.Path:
     """make -C firmware TARGET=host (incremental); the path of cpgwalk-fw."""
     subprocess.run(["make", "-s", "-C", str(FW), "TARGET=host"], check=True, timeout=600)

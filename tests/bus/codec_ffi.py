@@ -17,13 +17,15 @@ import tempfile
 from types import ModuleType
 from typing import Any
 
+from tests.bus.build_util import strict_flags
+
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 PROTO = ROOT / "firmware" / "proto"
 HOSTP = ROOT / "firmware" / "port" / "host"
 BUILD = ROOT / "build" / "py"
 # the firmware's flags, applied to the firmware sources (compiled on their own first); cffi's
 # generated glue is not C99-pedantic clean, so it is compiled with the default flags and linked
-CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror", "-O1", "-fPIC"]
+CFLAGS = [*strict_flags(), "-O1", "-fPIC"]
 
 CDEF = """
 typedef struct { uint32_t id; uint8_t len; uint8_t flags; uint8_t data[8]; } proto_frame_t;

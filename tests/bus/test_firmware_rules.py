@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from tests.bus.build_util import FW, source_list
+from tests.bus.build_util import FW, source_list, strict_flags
 
-STRICT = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Werror"]
+STRICT = strict_flags()
 INCLUDES = [f"-I{FW / d}" for d in ("core", "proto", "port", "app", "port/host")]
 # the controller path: codec, application, and the UDP wire codec (the host's sockets are not)
 SOURCES = source_list("proto", "PROTO_SRCS") + source_list("app", "APP_SRCS") + [FW / "port/host/udp_wire.c"]

@@ -72,7 +72,8 @@ CM_JOINTS      ?= 6 22
 # Word painted over the stack at reset (cm_runtime.h has the same value).
 CM_STACK_PAINT := 0xC5A5F00D
 
-CM_WARN   := -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Werror
+include $(CM_FW)/strict.mk
+CM_WARN   := $(STRICT)
 CM_CFLAGS := $(CM_ARCH) $(CM_WARN) -O2 -g -ffunction-sections -fdata-sections -fno-common \
              -fno-unwind-tables -fno-asynchronous-unwind-tables \
              -fstack-usage -Wstack-usage=$(CM_STACK_LIMIT) $(CM_DEFS) -DCM_NUM_IRQ=32
