@@ -31,18 +31,6 @@ import numpy as np
 FEET = ("rf", "lf")        # the bus's foot order: row 0 right (node 24), row 1 left (node 25)
 
 
-class DeviceFrame(TypingProtocol):
-    """The fields of sim.simspark.device.SensorFrame that the plant reads."""
-    time: float
-    positions: dict[str, float]
-    velocities: dict[str, float]
-    gyro: tuple[float, float, float]
-    acc: tuple[float, float, float]
-    foot_force: dict[str, tuple[float, float, float]]
-    foot_point: dict[str, Optional[tuple[float, float, float]]]
-    contact: dict[str, bool]
-
-
 class Device(TypingProtocol):
     """sim.simspark.device.NaoDevice (SimSparkDevice, OdeDevice)."""
     joint_names: tuple[str, ...]
