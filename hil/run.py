@@ -436,7 +436,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     summary["boot_frames"] = log.boot_frames
     summary["boot_wire_ms"] = round(log.boot_wire_s * 1000.0, 3)
     try:
-        from firmware.proto.busload import bus_load_pct
+        from sim.bus.busload import bus_load_pct
         banks = len({proto.teach_bank_of[j] for j in joints}) if scen.teacher is not None else 0
         summary["bus_load_pct_dbc"] = round(bus_load_pct(tick_ms=cfg.tick_s * 1000, teach_banks=banks), 3)
         summary["teach_banks"] = banks

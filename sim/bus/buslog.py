@@ -3,7 +3,7 @@
 Wall-clock stamps would make two identical lockstep runs differ in every line. Instead each frame
 is placed on a virtual classic-CAN wire at 1 Mbit/s: a cycle starts at its simulated time, and
 every frame, in the order it was seen, occupies its worst-case length (ISO 11898-1: 47 + 8n bits
-plus at most floor((34 + 8n - 1) / 4) stuff bits; firmware/proto/busload.py uses the same count).
+plus at most floor((34 + 8n - 1) / 4) stuff bits; sim/bus/busload.py uses the same count).
 The stamp is the frame's end on that wire. So the log shows what the cycle would look like on a
 real 1 Mbit/s bus, the busy time gives the bus load, and a cycle whose frames do not fit in the
 tick is visible (`overrun_cycles`).

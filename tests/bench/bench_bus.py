@@ -11,7 +11,7 @@ import json
 import os
 import sys
 
-from firmware.proto import busload
+from sim.bus import busload
 from tests.bench.common import report
 from tests.bus import rtt
 from tests.bus.build_util import ROOT

@@ -1,4 +1,4 @@
-"""The bus-load figure (firmware/proto/busload.py) against a hand count of the frame schedule."""
+"""The bus-load figure (sim/bus/busload.py) against a hand count of the frame schedule."""
 from __future__ import annotations
 
 import subprocess
@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from firmware.proto import busload
+from sim.bus import busload
 from tests.bus.build_util import ROOT
 
 
@@ -33,12 +33,12 @@ def test_load_matches_hand_count() -> None:
 
 
 def test_cli() -> None:
-    r = subprocess.run([sys.executable, "-m", "firmware.proto.busload"], cwd=ROOT, capture_output=True,
+    r = subprocess.run([sys.executable, "-m", "sim.bus.busload"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 0 and "35.2 % of 1 Mbit/s" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "firmware.proto.busload", "--tick-ms", "5"], cwd=ROOT,
+    r = subprocess.run([sys.executable, "-m", "sim.bus.busload", "--tick-ms", "5"], cwd=ROOT,
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1  # over 70 %
-    r = subprocess.run([sys.executable, "-m", "firmware.proto.busload", "--dbc", "/nonexistent.dbc"],
+    r = subprocess.run([sys.executable, "-m", "sim.bus.busload", "--dbc", "/nonexistent.dbc"],
                        cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "/nonexistent.dbc" in r.stderr and len(r.stderr.splitlines()) == 1

@@ -58,7 +58,7 @@ def test_joint_table_matches_the_simulator_model(proto: Protocol) -> None:
 
 
 def test_frame_bits_agree_with_the_firmware_bus_load_module() -> None:
-    from firmware.proto import busload
+    from sim.bus import busload
     for n in range(9):
         assert buslog.frame_bits(n) == busload.frame_bits(n)
         assert buslog.frame_bits(n, stuffing=False) == busload.frame_bits(n, stuffing=False) == 47 + 8 * n

@@ -25,7 +25,7 @@
 #ifndef CM_CORE_HZ
 #define CM_CORE_HZ 16000000u
 #endif
-#define CM_CAN_BITRATE 1000000u /* classic CAN at 1 Mbit/s (bus load: firmware/proto/busload.py) */
+#define CM_CAN_BITRATE 1000000u /* classic CAN at 1 Mbit/s (bus load: sim/bus/busload.py) */
 
 static ctrl_t ctrl;
 static ctrl_config_t cfg;

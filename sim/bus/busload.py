@@ -1,4 +1,4 @@
-"""Bus load of the cpgwalk CAN protocol, computed from the DBC: `python -m firmware.proto.busload`.
+"""Bus load of the cpgwalk CAN protocol, computed from the DBC: `python -m sim.bus.busload`.
 
 Each message's share comes from its DBC attributes: `CpgFramesPerSync` (frames sent once per
 controller tick, i.e. per SYNC; CTRL_TEACH counts its 8 multiplexed banks) and `GenMsgCycleTime`
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import cantools
 
-DBC_PATH = pathlib.Path(__file__).with_name("cpgwalk.dbc")
+DBC_PATH = pathlib.Path(__file__).resolve().parents[2] / "firmware" / "proto" / "cpgwalk.dbc"
 DEFAULT_TICK_MS = 20.0  # the simulator's step (SimSpark: 0.02 s)
 BITRATE = 1_000_000
 
@@ -80,7 +80,7 @@ def bus_load_pct(tick_ms: float = DEFAULT_TICK_MS, teach_banks: int = 8, stuffin
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m firmware.proto.busload", description=__doc__,
+    ap = argparse.ArgumentParser(prog="python -m sim.bus.busload", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dbc", type=pathlib.Path, default=DBC_PATH)
     ap.add_argument("--tick-ms", type=float, default=DEFAULT_TICK_MS, help="controller tick (default 20)")
