@@ -9,7 +9,8 @@ all: firmware
 setup:
 	@$(BOOT)
 
-firmware: setup
+# the firmware needs make and a C compiler (arm-none-eabi-gcc for the Cortex-M targets), no Python
+firmware:
 	$(MAKE) -C firmware TARGET=$(TARGET)
 
 test: setup

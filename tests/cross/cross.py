@@ -1,6 +1,8 @@
 """Build the Cortex-M images, run them under QEMU, read their ELF files.
 
-Everything the cross tests and the cross benchmark share: `build()` runs make for a target,
+Everything the cross tests and the cross benchmark share: `build()` writes the recorded inputs
+(gen_vectors.py), builds the QEMU plugin (qemu-plugin/, a host tool: built here, not by the
+firmware's make) and runs make for a target,
 `run_qemu()` runs one image with semihosting (and optionally the instruction-counting plugin) under
 a timeout, killing exactly the QEMU process it started if the run does not end in time.
 """
@@ -16,8 +18,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware"
 BUILD = ROOT / "build" / "firmware"
-PLUGIN = BUILD / "qemu-plugin" / "libinsncount.so"
+PLUGIN_SRC = Path(__file__).resolve().parent / "qemu-plugin"
+PLUGIN = ROOT / "build" / "cross" / "qemu-plugin" / "libinsncount.so"
 HOST_GOLDEN = BUILD / "golden-host"
+VECTORS = BUILD / "golden-vectors"  # cortex-m.mk's CM_VECOUT: it links the vectors written here
 
 TARGETS = ("cortex-m4f", "cortex-m0")
 # bench/test names: m4f_..., m0_...
@@ -56,9 +60,42 @@ def make(target: str, *goals: str) -> None:
         raise CrossError(f"{' '.join(cmd)} failed (status {r.returncode}):\n{r.stdout[-4000:]}{r.stderr[-4000:]}")
 
 
+def build_plugin() -> Path:
+    """The instruction-counting QEMU plugin (qemu-plugin/insn_count.c), rebuilt when its sources
+    are newer."""
+    srcs = [PLUGIN_SRC / "insn_count.c", PLUGIN_SRC / "qemu_plugin_api.h"]
+    if PLUGIN.exists() and all(s.stat().st_mtime <= PLUGIN.stat().st_mtime for s in srcs):
+        return PLUGIN
+    PLUGIN.parent.mkdir(parents=True, exist_ok=True)
+    tmp = PLUGIN.with_suffix(".so.tmp")
+    cmd = [os.environ.get("CC", "cc"), "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
+           f"-I{PLUGIN_SRC}", str(srcs[0]), "-o", str(tmp)]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=MAKE_TIMEOUT_S)
+    if r.returncode != 0:
+        raise CrossError(f"{' '.join(cmd)} failed (status {r.returncode}):\n{r.stderr[-4000:]}")
+    tmp.replace(PLUGIN)
+    return PLUGIN
+
+
+def write_vectors() -> None:
+    """The recorded inputs of the golden and benchmark images (gen_vectors.RECORDINGS), rewritten
+    only when their contents change."""
+    from tests.cross import gen_vectors  # needs the project's Python (teachers, numpy)
+    try:
+        gen_vectors.make_all(VECTORS)
+    except (ValueError, OSError) as exc:
+        raise CrossError(f"gen_vectors: {exc}") from exc
+
+
 def build(target: str, goal: str = "cm-all") -> Path:
-    """Build a target's images (cm-all: everything; cm-selftest: only the infrastructure)."""
-    make(target, goal)
+    """Build a target's images and the plugin: cm-all = everything (the firmware's cm-all, then
+    the recorded inputs and cm-golden); cm-selftest = only the infrastructure."""
+    build_plugin()
+    if goal == "cm-all":
+        write_vectors()
+        make(target, "cm-all", "cm-golden")
+    else:
+        make(target, goal)
     return out_dir(target)
 
 
@@ -112,7 +149,7 @@ def run_qemu(target: str, elf: Path, cwd: Path, cmdline: str | None = None, coun
             raise CrossError(f"{elf}: no marker symbol {exc}") from exc
         if counts_file.exists():
             counts_file.unlink()
-        plug = f"{PLUGIN},begin={b:#x},end={e:#x},out={counts_file}"
+        plug = f"{build_plugin()},begin={b:#x},end={e:#x},out={counts_file}"
         if profile:
             plug += f",profile={cwd / 'insn_profile.txt'}"
         cmd += ["-plugin", plug]

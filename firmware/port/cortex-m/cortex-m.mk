@@ -5,21 +5,26 @@
 # build/firmware/<TARGET>/. Every variable and target here is prefixed cm- / CM_ so that it
 # cannot collide with the including Makefile.
 #
-# Images (all with the vector table at 0, .data copied, .bss zeroed, no heap):
+# Needs only the cross compiler and make (no Python, nothing outside firmware/).
+#
+# cm-all (what `make -C firmware TARGET=...` builds), images with the vector table at 0, .data
+# copied, .bss zeroed, no heap:
 #   controller.elf         the board firmware: core + proto + app + board/ (real-time main loop);
 #                          builds and links, its size and stack are the `make bench` figures
 #   controller_qemu.elf    the same with a stand-in CAN peripheral: a QEMU smoke run of the loop
+#   hdg_bench.elf          benchmark only: hdg_tick() (the heading reflex) between markers (bench/)
+#   selftest.elf           start-up/semihosting/fault/marker/multiply self-test, no controller
+# cm-golden: the images that carry recorded inputs. The inputs (golden-vectors/vectors_<N>j.c, C
+# arrays of teacher samples) are not made here: the test side writes them
+# (tests/cross/gen_vectors.py, from the project's synthetic teacher) before it asks for cm-golden.
 #   golden_<N>j.elf        the fixed-point CPG on the recorded teacher sequence of N joints; trace
 #                          through semihosting, checks itself against the host run (exit status)
 #   app_6j.elf             the whole application on recorded CAN frames, checks itself likewise
 #   double_<N>j.elf        benchmark only: the same CPG tick in double precision (bench/)
-#   hdg_bench.elf          benchmark only: hdg_tick() (the heading reflex) between markers (bench/)
-#   selftest.elf           start-up/semihosting/fault/marker/multiply self-test, no controller
-# Host side (target independent, under build/firmware/):
+# and on the host side (target independent, under build/firmware/):
 #   golden-host/           the golden runners, the double runners and the frame recorder built for
-#                          the host from the same sources
-#   golden-vectors/        recorded inputs as C arrays, the host runs' traces and expected results
-#   qemu-plugin/libinsncount.so   the QEMU TCG instruction-counting plugin
+#                          the host from the same sources (cm-host-golden)
+#   golden-vectors/        the host runs' traces and expected results, the recorded CAN frames
 
 CM_DIR  := $(abspath $(patsubst %/,%,$(dir $(lastword $(MAKEFILE_LIST)))))
 CM_FW   := $(abspath $(CM_DIR)/../..)
@@ -60,7 +65,6 @@ CM_HOSTCC   ?= cc
 CM_OUT      := $(CM_ROOT)/build/firmware/$(TARGET)
 CM_HOSTOUT  := $(CM_ROOT)/build/firmware/golden-host
 CM_VECOUT   := $(CM_ROOT)/build/firmware/golden-vectors
-CM_PLUGOUT  := $(CM_ROOT)/build/firmware/qemu-plugin
 
 # Per-function stack limit: -Wstack-usage makes any function with a bigger (or unbounded,
 # e.g. VLA/alloca) frame a build error: a quarter of the M0's 2 KiB stack for one frame. The
@@ -104,25 +108,17 @@ CM_APP_OBJS   := $(patsubst %.c,$(CM_OUT)/obj/app/%.o,$(APP_SRCS))
 CM_CO_OBJS    := $(patsubst %.c,$(CM_OUT)/obj/canopen/%.o,$(CO_SRCS))
 CM_BOARD_OBJS := $(patsubst $(CM_DIR)/board/%.c,$(CM_OUT)/obj/board/%.o,$(wildcard $(CM_DIR)/board/*.c))
 CM_APP_INC    := -I$(CM_PROTO) -I$(CM_APP) -I$(CM_CO) -I$(CM_FW)/port -I$(CM_DIR)/board
-CM_ELFS := $(CM_OUT)/controller.elf $(CM_OUT)/controller_qemu.elf $(CM_OUT)/app_6j.elf $(CM_OUT)/selftest.elf \
-           $(CM_OUT)/hdg_bench.elf $(foreach n,$(CM_JOINTS),$(CM_OUT)/golden_$(n)j.elf $(CM_OUT)/double_$(n)j.elf)
+CM_ELFS := $(CM_OUT)/controller.elf $(CM_OUT)/controller_qemu.elf $(CM_OUT)/selftest.elf $(CM_OUT)/hdg_bench.elf
+CM_GOLDEN_ELFS := $(CM_OUT)/app_6j.elf $(foreach n,$(CM_JOINTS),$(CM_OUT)/golden_$(n)j.elf $(CM_OUT)/double_$(n)j.elf)
 CM_HOST_GOLDEN := $(foreach n,$(CM_JOINTS),$(CM_HOSTOUT)/golden_$(n)j $(CM_HOSTOUT)/double_$(n)j) \
                   $(CM_HOSTOUT)/app_record $(CM_HOSTOUT)/app_6j
 
-# Python of the project (.venv, made by .ci/bootstrap.sh): the teacher generator needs numpy.
-CM_PY ?= $(CM_ROOT)/.venv/bin/python
-# Recorded input sequences: teacher ticks (learning) and free-running ticks per joint count.
-# 6 joints: 120 s of teacher (the core's acceptance run switches the teacher off within 120 s),
-# then 30 s free; 22 joints: 50 s + 10 s (the micro:bit's 256 KiB flash holds 2 bytes a sample).
-CM_LEARN_6  ?= 6000
-CM_FREE_6   ?= 1500
-CM_LEARN_22 ?= 2500
-CM_FREE_22  ?= 500
-
-.PHONY: cm-all cm-selftest cm-plugin cm-host-golden cm-clean
-cm-selftest: $(CM_OUT)/selftest.elf cm-plugin
-cm-all: $(CM_ELFS) cm-plugin cm-host-golden
+.PHONY: cm-all cm-golden cm-selftest cm-host-golden cm-clean
+cm-selftest: $(CM_OUT)/selftest.elf
+cm-all: $(CM_ELFS)
 	@$(CM_SIZE) $(CM_ELFS)
+cm-golden: $(CM_GOLDEN_ELFS) cm-host-golden
+	@$(CM_SIZE) $(CM_GOLDEN_ELFS)
 
 # ---- objects -------------------------------------------------------------------------------
 # The controller core is integer only; -mgeneral-regs-only also keeps GCC from using the M4F's
@@ -282,14 +278,11 @@ $(CM_OUT)/app_6j.elf: $(CM_APP_GOLDEN_OBJS) $(CM_OUT)/obj/vectors/app_frames_6j.
                       $(CM_RT_OBJS) $(CM_LD) $(CM_DIR)/ld/cortex-m-sections.ld
 	$(cm_link)
 
-# The teacher: the project's synthetic walking teacher, one sample per 20 ms tick.
-$(CM_VECOUT)/teacher_walk6.csv: $(wildcard $(CM_ROOT)/teachers/*.py)
-	@mkdir -p $(@D)
-	cd $(CM_ROOT) && $(CM_PY) -m teachers.make_synthetic --out $@ --dt 0.02 --duration 121
-
-$(CM_VECOUT)/vectors_%j.c: $(CM_VECOUT)/teacher_walk6.csv $(CM_DIR)/tools/gen_vectors.py
-	cd $(CM_ROOT) && PYTHONPATH=$(CM_ROOT) $(CM_PY) $(CM_DIR)/tools/gen_vectors.py --teacher $< \
-	  --joints $* --learn-ticks $(CM_LEARN_$*) --free-ticks $(CM_FREE_$*) --tick-ms 20 --out $@
+# The recorded teacher inputs come from the test side (see the top); without them, one line.
+$(CM_VECOUT)/vectors_%j.c:
+	@echo "cortex-m.mk: $@ is missing: cm-golden needs the recorded inputs, written by the test side" \
+	  "(python -m tests.cross.gen_vectors --out-dir $(CM_VECOUT); tests/cross and make bench run it)" >&2
+	@exit 1
 
 # The same runner on the host, from the same CORE_SRCS and the same vectors.
 cm-host-golden: $(CM_HOST_GOLDEN)
@@ -299,14 +292,6 @@ $(CM_HOSTOUT)/golden_%j: $(addprefix $(CM_CORE)/,$(CORE_SRCS) $(CORE_HDRS)) $(CM
                          $(CM_DIR)/golden/golden_expected_none.c $(wildcard $(CM_DIR)/golden/*.h) $(CM_VECOUT)/vectors_%j.c
 	@mkdir -p $(@D)
 	$(CM_HOSTCC) $(CM_HOST_CFLAGS) -I$(CM_CORE) -I$(CM_DIR)/golden $(filter %.c,$^) -o $@.tmp
-	@mv $@.tmp $@
-
-# ---- the QEMU plugin (a host shared object; same for both targets) -----------------------
-cm-plugin: $(CM_PLUGOUT)/libinsncount.so
-
-$(CM_PLUGOUT)/libinsncount.so: $(CM_ROOT)/tests/cross/qemu-plugin/insn_count.c $(CM_ROOT)/tests/cross/qemu-plugin/qemu_plugin_api.h
-	@mkdir -p $(@D)
-	$(CM_HOSTCC) -std=c11 -O2 -Wall -Wextra -Werror -fPIC -shared -I$(CM_ROOT)/tests/cross/qemu-plugin $< -o $@.tmp
 	@mv $@.tmp $@
 
 cm-clean:
@@ -321,8 +306,7 @@ cm-print-config:
 
 # Keep the objects (the stack analysis and the tests read them) and the generated sources:
 # make would otherwise delete them as intermediate files of the pattern rules.
-.SECONDARY: $(CM_VECOUT)/teacher_walk6.csv \
-            $(foreach n,$(CM_JOINTS),$(CM_VECOUT)/vectors_$(n)j.c $(CM_VECOUT)/expected_$(n)j.c \
+.SECONDARY: $(foreach n,$(CM_JOINTS),$(CM_VECOUT)/vectors_$(n)j.c $(CM_VECOUT)/expected_$(n)j.c \
               $(CM_OUT)/obj/vectors/vectors_$(n)j.o $(CM_OUT)/obj/vectors/expected_$(n)j.o) \
             $(CM_CORE_OBJS) $(CM_RT_OBJS) $(CM_GOLDEN_OBJS) $(CM_DOUBLE_OBJS) $(CM_OUT)/obj/bench/hdg_runner.o \
             $(CM_PROTO_OBJS) $(CM_APP_OBJS) $(CM_CO_OBJS) $(CM_BOARD_OBJS) \

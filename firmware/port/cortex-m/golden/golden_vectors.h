@@ -1,6 +1,6 @@
 /*
  * A recorded input sequence for the golden runner, prefix golden_. The data are generated
- * (tools/gen_vectors.py -> build/firmware/golden-vectors/vectors_<N>j.c) and linked into both the
+ * (tests/cross/gen_vectors.py -> build/firmware/golden-vectors/vectors_<N>j.c) and linked into both the
  * Cortex-M images and the host build, so all of them see the very same bytes.
  *
  * Teacher samples are int16 in the bus's position unit (1e-4 rad/LSB, firmware/CONTRACT.md), i.e.
