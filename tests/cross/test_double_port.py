@@ -1,8 +1,9 @@
-"""The benchmark-only double-precision CPG (firmware/port/cortex-m/bench/cpg_double.c) is the same
-algorithm as the fixed-point core: over the whole adaptation stage of the 6-joint golden run its
-frequency state h = dt/tau1 follows the fixed-point controller's within 1e-3 (relative), through
-the teacher-period seed and the adaptation. And, using only + - * / and sqrt, it gives the same
-bits on the targets as on the host."""
+"""The benchmark-only double-precision CPG (firmware/port/cortex-m/bench/cpg_double.c) against the
+fixed-point core, in the two stages it ports (cpg_double.h): over the whole adaptation stage of the
+6-joint golden run its frequency state h = dt/tau1 follows the fixed-point controller's within
+1e-3 (relative), through the teacher-period seed and the adaptation; free running keeps h and the
+readout and repeats with one period. And, using only + - * / and sqrt, it gives the same bits on
+the targets as on the host."""
 from __future__ import annotations
 
 import struct
@@ -58,3 +59,37 @@ def test_double_port_is_bit_identical_on_the_targets(built: dict[str, Path], hos
     r = cross.run_qemu(target, built[target] / "double_6j.elf", tmp_path)
     assert r.returncode == 0, r.stdout
     assert (tmp_path / "golden_trace.bin").read_bytes() == host_traces[1].read_bytes()
+
+
+def _periods(x: list[float], dt: float) -> list[float]:
+    """Times between upward crossings of the mean (linear interpolation), s."""
+    m = sum(x) / len(x)
+    t = [k + (m - x[k]) / (x[k + 1] - x[k]) for k in range(len(x) - 1) if x[k] < m <= x[k + 1]]
+    return [(b - a) * dt for a, b in zip(t, t[1:])]
+
+
+def test_double_port_free_running_stage(host_traces: tuple[Path, Path]) -> None:
+    """The other stage it ports, free running (cpg_double.h): the generator is no longer adapted
+    (h frozen at its value at the switch), the readout carries on where learning left it (no step
+    larger than learning's own per-tick steps), and the outputs repeat with one period, inside the
+    joint limits of the recording."""
+    fixed = golden.read_trace(host_traces[0])
+    n, outs, h, modes = read_double_trace(host_traces[1])
+    k = fixed.learn_ticks
+    assert modes[k - 1] == golden.MODE_LEARNING and all(m == golden.MODE_FREE for m in modes[k:])
+    assert all(x == h[k - 1] for x in h[k:]), "h moved while free running"
+    assert h[k - 1] != h[0]
+    vec = golden.read_vectors(golden.vectors_file(n))
+    means = []
+    for j in range(n):
+        col = [o[j] for o in outs]
+        learn_step = max(abs(b - a) for a, b in zip(col[k - 200:k - 1], col[k - 199:k]))
+        assert abs(col[k] - col[k - 1]) <= learn_step, f"joint {j}: the readout jumps at the switch"
+        per = _periods(col[k:], 0.02)  # 20 ms samples: a crossing is placed to within ~1/30 period
+        assert len(per) > 40
+        means.append(sum(per) / len(per))
+        assert max(abs(p - means[-1]) for p in per) < 0.05 * means[-1], f"joint {j}: periods {min(per)}..{max(per)} s"
+        lo, hi = vec.lim_lo_q27[j] / 2**27, vec.lim_hi_q27[j] / 2**27
+        assert all(lo <= x <= hi for x in col[k:])
+    # one generator drives every readout: one period
+    assert max(means) - min(means) < 0.002 * min(means), f"free periods per joint {means}"

@@ -1,9 +1,9 @@
 /*
  * BENCHMARK ONLY - not part of the controller. prefix cpgd_.
  *
- * The two-layer CPG tick of firmware/core/cpg.c written in double precision, for one purpose: to
- * count what the same per-tick work costs in floating point on the Cortex-M targets (soft-float
- * on the M0, and on the M4F too, whose FPU is single precision only). Same algorithm, same order
+ * The two-layer CPG tick (firmware/core/cpg_twolayer.c, cpg.c) written in double precision, for
+ * one purpose: to count what the same per-tick work costs in floating point on the Cortex-M
+ * targets (soft-float on the M0, and on the M4F too, whose FPU is single precision only). Same algorithm, same order
  * of operations, natural floating-point forms: x*y instead of rounded shifted products, a division
  * and sqrt() where the core uses Newton reciprocals (fix_div, fix_unit_ratio), no saturation.
  * It implements what a tick does in the learning stage (CPG_STAGE_ADAPT: teacher statistics, LMS
@@ -13,6 +13,14 @@
  * learning ticks in ADAPT with learning ticks in ADAPT, and free ticks with free ticks.
  * Only + - * / and sqrt are used (IEEE-exact on every target), so its results too are the same
  * bit for bit on the host and under QEMU.
+ *
+ * Why it is a second writing and not the core's source compiled for double: the core's arithmetic
+ * is the fix.h calls themselves (each product rounded and shifted in int64, each sum saturated
+ * and counted, Newton reciprocals instead of divisions), so there is no expression a type switch
+ * could turn into floating point, and the natural double form is what the benchmark is to
+ * measure. It is held to the core instead: tests/cross/test_double_port.py checks each stage it
+ * ports against the fixed-point run of the same inputs (ADAPT: h within 1e-3; FREE: h frozen,
+ * the readout continuous, one period) and its bits on the targets against the host's.
  */
 #ifndef CPG_DOUBLE_H
 #define CPG_DOUBLE_H
