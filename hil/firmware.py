@@ -18,7 +18,7 @@ from sim.bus.protocol import REPO_ROOT
 
 FW_BIN = REPO_ROOT / "build" / "firmware" / "host" / "cpgwalk-fw"
 # cpgwalk-fw writes one line per event to stderr as "cpgwalk-fw: <level>: <text>", level one of
-# debug, info, warn, error (firmware/port/host/host_main.c, say() and port_log()); the errors are
+# debug, info, warn, error (firmware/port/host/host_port.c, host_say() and port_log()); the errors are
 # the lines that say why it stopped
 ERROR_PREFIX = "cpgwalk-fw: error: "
 _PR_SET_PDEATHSIG = 1

@@ -150,7 +150,7 @@ def test_a_killed_runs_temporary_files_are_removed_by_the_next_run(tmp_path: Pat
 
 
 def test_the_error_line_quotes_the_firmwares_error_line_not_its_last_line(tmp_path: Path) -> None:
-    """cpgwalk-fw marks errors 'cpgwalk-fw: error: ' (host_main.c); an info or warning line after
+    """cpgwalk-fw marks errors 'cpgwalk-fw: error: ' (host_port.c); an info or warning line after
     the error, or a warning that merely contains ': error: ', is never what is quoted."""
     script = tmp_path / "fake-fw"
     script.write_text("#!/bin/sh\n"
