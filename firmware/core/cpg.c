@@ -113,6 +113,35 @@ static int check_config(const cpg_config_t *cfg)
 
 /* ---------------------------------------------------------------- state helpers */
 
+/* EMA shift for the n-th sample: a running mean (rate ~1/n, rounded to a power of two) while
+ * warming up, then a fixed EMA over 2^CPG_EMA_SHIFT ticks */
+static unsigned ema_shift(uint32_t n)
+{
+    unsigned sh = 0u;
+    while (sh < CPG_EMA_SHIFT && ((uint32_t)2 << sh) <= n) {
+        sh++;
+    }
+    return sh;
+}
+
+/* teacher offset (EMA) and mean absolute deviation of joint j's sample q (cpg_internal.h) */
+void cpg_teacher_stats(cpg_t *c, unsigned j, int32_t q)
+{
+    fix_ctx_t *fx = &c->fx;
+    const unsigned sh = ema_shift(c->n_samples);
+    if (!c->have_sample) {
+        c->mean_q27[j] = q;
+        c->mad_q27[j] = 0;
+        if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
+            c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
+        }
+        return;
+    }
+    c->mean_q27[j] = fix_add(fx, c->mean_q27[j], fix_shr(fix_sub(fx, q, c->mean_q27[j]), sh));
+    c->mad_q27[j] = fix_add(fx, c->mad_q27[j],
+                            fix_shr(fix_sub(fx, fix_abs(fx, fix_sub(fx, q, c->mean_q27[j])), c->mad_q27[j]), sh));
+}
+
 void cpg_reset_learning(cpg_t *c)
 {
     unsigned j;

@@ -6,8 +6,8 @@
  *   cpg_perjoint.c CPG_LAYOUT_PER_JOINT: each oscillator's stages, its tick
  *   cpg_params.c   the learned-parameter blob: export, the import checks, import
  *
- * The helpers both ticks call every tick or sub-step are static inline here, so each layout's
- * file inlines them as the single file did.
+ * The one helper both ticks call every sub-step (cpg_forcing_at) is static inline here, so each
+ * layout's file inlines it as the single file did.
  */
 #ifndef CPG_INTERNAL_H
 #define CPG_INTERNAL_H
@@ -35,33 +35,9 @@ static inline int32_t cpg_forcing_at(const cpg_t *c, unsigned j, unsigned s)
     return (int32_t)((int64_t)c->f_prev_q27[j] + fix_rshift_round64(diff * frac, FIX_FRAC));
 }
 
-/* EMA shift for the n-th sample: a running mean (rate ~1/n, rounded to a power of two) while
- * warming up, then a fixed EMA over 2^CPG_EMA_SHIFT ticks */
-static inline unsigned cpg_ema_shift(uint32_t n)
-{
-    unsigned sh = 0u;
-    while (sh < CPG_EMA_SHIFT && ((uint32_t)2 << sh) <= n) {
-        sh++;
-    }
-    return sh;
-}
-
-/* teacher offset (EMA) and mean absolute deviation of joint j's sample q */
-static inline void cpg_teacher_stats(cpg_t *c, unsigned j, int32_t q)
-{
-    fix_ctx_t *fx = &c->fx;
-    const unsigned sh = cpg_ema_shift(c->n_samples);
-    if (!c->have_sample) {
-        c->mean_q27[j] = q;
-        c->mad_q27[j] = 0;
-        if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
-            c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
-        }
-        return;
-    }
-    c->mean_q27[j] = fix_add(fx, c->mean_q27[j], fix_shr(fix_sub(fx, q, c->mean_q27[j]), sh));
-    c->mad_q27[j] = fix_add(fx, c->mad_q27[j],
-                            fix_shr(fix_sub(fx, fix_abs(fx, fix_sub(fx, q, c->mean_q27[j])), c->mad_q27[j]), sh));
-}
+/* cpg.c: teacher offset (EMA) and mean absolute deviation of joint j's sample q (both layouts'
+ * ticks; one out-of-line copy, as in the single file: inlined into both it cost the M0 1.6 KB of
+ * flash and 100 bytes of stack) */
+void cpg_teacher_stats(cpg_t *c, unsigned j, int32_t q);
 
 #endif /* CPG_INTERNAL_H */
