@@ -15,8 +15,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("sim", "teachers", "hil")
-# h13 moves the Python out of firmware/ (issue 13 item 2); until then hil.run reads busload from it
-KNOWN_UPWARD = {("hil.run", "firmware.proto.busload")}
+# no exceptions: firmware/ holds no Python (issue 13 item 2)
+KNOWN_UPWARD: set[tuple[str, str]] = set()
 
 
 def _rank(module: str) -> int | None:

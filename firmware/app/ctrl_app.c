@@ -152,18 +152,17 @@ int ctrl_init(ctrl_t *c, const ctrl_config_t *cfg, const port_t *port)
     }
     if (cpg_init(&c->cpg, &cc) != CPG_OK)
         return CTRL_E_CPG;
-    hc.gain_q24 = cfg->hdg.gain_q24;
-    hc.gain_i_q24 = cfg->hdg.gain_i_q24;
-    hc.u_max_q27 = cfg->hdg.u_max_q27;
+    hc = cfg->hdg;
     hc.tick_us = cfg->tick_us;
     if (hdg_init(&c->hdg, &hc) != HDG_OK)
         return CTRL_E_CONFIG;
     c->hdg_on = (uint8_t)(hdg_active(&hc) ? 1u : 0u);
+    /* the joints it turns, the hip yaw-pitch joints (indices generated from the robot's joint table) */
     c->hdg_slot[0] = c->hdg_slot[1] = 0xFFu;
     for (i = 0u; i < cfg->n_joints; i++) {
-        if (cfg->joint[i] == CTRL_JOINT_RLJ1)
+        if (cfg->joint[i] == PROTO_JOINT_RLJ1)
             c->hdg_slot[0] = (uint8_t)i;
-        if (cfg->joint[i] == CTRL_JOINT_LLJ1)
+        if (cfg->joint[i] == PROTO_JOINT_LLJ1)
             c->hdg_slot[1] = (uint8_t)i;
     }
     for (i = 0u; i < PROTO_N_SERVOS; i++)
@@ -571,7 +570,7 @@ static uint16_t q16_to_e3(int32_t v) /* Q15.16 -> 1e-3 units, >= 0, saturated */
  * turn one foot out on the hip yaw-pitch joints, around the CPG's output or the home posture */
 static void heading_reflex(ctrl_t *c, uint8_t prev)
 {
-    static const uint8_t lj1[2] = {CTRL_JOINT_RLJ1, CTRL_JOINT_LLJ1};
+    static const uint8_t lj1[2] = {PROTO_JOINT_RLJ1, PROTO_JOINT_LLJ1};
     int32_t u, off[2], base;
     unsigned s, j;
     const int fresh = c->gyro_seen && c->gyro.counter == prev;

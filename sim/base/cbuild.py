@@ -51,8 +51,9 @@ def make_list(mk: Path, var: str) -> list[str]:
 
 
 def strict_flags() -> list[str]:
-    """The firmware's warning/standard flags (firmware/Makefile STRICT), without optimisation."""
-    return make_list(FIRMWARE / "Makefile", "STRICT")
+    """The firmware's warning/standard flags (STRICT in firmware/strict.mk, their one definition,
+    included by firmware/Makefile and cortex-m.mk), without optimisation."""
+    return make_list(FIRMWARE / "strict.mk", "STRICT")
 
 
 def run(cmd: Sequence[str], cwd: Path | None = None) -> str:

@@ -11,7 +11,7 @@ import json
 import os
 import sys
 
-from firmware.proto import busload
+from sim.bus import busload
 from tests.bench.common import report
 from tests.fwbus import rtt
 from tests.fwbus.build_util import ROOT
