@@ -24,7 +24,7 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 BUILD_DIR = REPO / "build" / "py"
 CSRC = HERE / "csrc"
-C_SOURCES = [CSRC / "simcore.c"]
+C_SOURCES = [CSRC / "simcore.c", CSRC / "agent_servo.c"]
 ODE_HEADER = Path("/usr/include/ode/version.h")
 CFLAGS = ["-O2", "-std=c99", "-fno-fast-math", "-DdDOUBLE"]   # no fast-math: bit-reproducible
 
@@ -96,6 +96,18 @@ void dJointGetHingeAxis(dJointID, dVector3 result);
 dReal dJointGetHingeAngle(dJointID);
 dBodyID dJointGetBody(dJointID, int index);
 
+#define AGENT_SERVO_MAX ...
+typedef struct {
+    int n; double kp; double vmax; double dt; int predict;
+    double lo[...]; double hi[...]; double last[...];
+} agent_servo_t;
+void agent_servo_command(agent_servo_t *a, const double *q, const double *target,
+                         const unsigned char *have, double *v);
+double agent_wire_velocity(double v);
+
+#define SIM_LOOP_IN_STEP ...
+#define SIM_LOOP_SERVER ...
+#define SIM_LOOP_EXTERNAL ...
 #define SIM_MAX_BODIES ...
 #define SIM_MAX_JOINTS ...
 #define SIM_MAX_CONTACTS ...
@@ -109,12 +121,13 @@ typedef struct {
     int imu_body;
     int foot_body[2];
     dGeomID foot_geom[2];
+    int agent_loop; agent_servo_t agent;
     double dt; int quickstep; double kp;
     double vmax[...]; double lo[...]; double hi[...];
     int limit_quirk; int clamp_targets; double target_margin; double lin_drag, ang_drag; double soft_erp, soft_cfm, slip; int max_contacts;
     double gravity[3]; double fall_height; double fall_cos_tilt;
-    double target[...]; double push_force[3]; int push_steps;
-    double vel_cmd[...]; long steps; double time; int fallen; double fall_time; int n_contacts;
+    double target[...]; double ext_vel[...]; unsigned char ext_have[...]; double push_force[3]; int push_steps;
+    double vel_cmd[...]; double answer[...]; int have_pending; double perc_q[...]; long steps; double time; int fallen; double fall_time; int n_contacts;
     int broken; int ode_errno; char ode_error[...]; long ode_messages; char ode_last_message[...];
     int n_out;
     int off_time, off_q, off_dq, off_effort, off_target, off_cmd, off_gyro, off_acc;
@@ -132,6 +145,7 @@ void sim_free(sim_t *s);
 int sim_layout(sim_t *s);
 void sim_destroy_world(sim_t *s);
 void sim_sense(sim_t *s);
+void sim_restart_clock(sim_t *s);
 int sim_step(sim_t *s, int n, const double *targets, double *rec, int stop_on_fall);
 """
 

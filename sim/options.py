@@ -1,5 +1,6 @@
 """World options. The defaults are the RoboCup 3D server's (rcssserver3d 0.7.3 / SimSpark 0.3.2),
-as written down in ../shared/reference/nao/physics.json; every departure is an explicit option."""
+as written down in the reference's physics.json, including its agent loop; every departure is an
+explicit option."""
 from __future__ import annotations
 
 import math
@@ -7,6 +8,16 @@ from dataclasses import asdict, dataclass, field
 from typing import Any
 
 SOLVERS = ("step", "quickstep")
+# Who turns servo targets into the hinge motors' velocities:
+#   "server":   the server's agent loop. The agent-side servo (sim/agent_servo.py, the bridge's own)
+#               answers each perception, printed as the server prints it (angles 0.01 deg, gyro and
+#               accelerometer 2 decimals), and the server realises the answer at the start of the
+#               next cycle: it first shows in the perception two cycles (0.04 s) after the one it
+#               answered, exactly as on rcssserver3d.
+#   "in-step":  a P servo inside the physics step on the exact angle, no delay, no quantisation.
+#   "external": no servo: World.set_velocities() commands the motors as an agent's effector
+#               messages do (the server side alone; the ODE stand-in server of the tests).
+AGENT_LOOPS = ("server", "in-step", "external")
 
 
 @dataclass(frozen=True)
@@ -29,10 +40,13 @@ class WorldOptions:
     linear_drag: float = 0.01         # N·s/m
     angular_drag: float = 0.01        # N·m·s/rad
     # --- servos ---
+    agent_loop: str = "server"        # see AGENT_LOOPS
     servo_kp: float = 25.0            # 1/s: rad/s commanded per rad of error (kp·dt = 0.5 at 20 ms)
+    servo_predict: bool = True        # server loop: the P law on the angle predicted for when the command acts
     limit_quirk: bool = True          # SimSpark: commands ignored while a joint is at/beyond a stop
-    clamp_targets: bool = True        # servo targets clamped to the joint range (as agents and the firmware do)
-    target_margin: float = 1e-3       # rad inside each stop; 0 lets the quirk lock a joint at its stop
+    clamp_targets: bool = True        # in-step: servo targets clamped to the joint range (as agents and the firmware do)
+    target_margin: float = 1e-3       # in-step: rad inside each stop; 0 lets the quirk lock a joint at its stop
+                                      # (the server loop uses the bridge's servo and its 0.5 deg margin)
     # --- fall detection ---
     fall_height: float = 0.25         # m: torso centre below this = fallen (standing: 0.385)
     fall_tilt_deg: float = 50.0       # torso z axis more than this from vertical = fallen
@@ -53,6 +67,10 @@ class WorldOptions:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise bad(name, "must be a finite number >= 0")
+        if self.agent_loop not in AGENT_LOOPS:
+            raise bad("agent_loop", f"must be one of {', '.join(AGENT_LOOPS)}")
+        if self.agent_loop == "server" and self.servo_kp * self.dt >= 1.0:
+            raise bad("servo_kp", f"times dt must be < 1 in the server loop (the agent servo's bound), dt = {self.dt}")
         if self.solver not in SOLVERS:
             raise bad("solver", f"must be one of {', '.join(SOLVERS)}")
         if not 1 <= self.max_contacts <= 4:

@@ -8,6 +8,13 @@
     s = w.sensors()                      # joints, IMU, foot force sensors, ground-truth torso pose
     w.fallen                             # latched fall flag (torso height / tilt thresholds)
 
+The servo loop is the server's by default (WorldOptions.agent_loop = "server"): each step the
+agent-side servo (sim/agent_servo.py, the bridge's) answers the perception the caller last saw,
+printed as the server prints it, with the targets of this step, and the answer acts one step later
+(a target shows in the perception two steps after the one it answered). sensors() is then that
+perception (angles 0.01 deg, gyro / accelerometer / foot sensors to 2 decimals, the accelerometer at
+the server's timing) beside the exact ground truth. "in-step" is the P servo inside the step.
+
 Frames: world x, y, z with z up and the ground plane at z = 0. The robot's own frame is the
 reference's: x = robot's right, y = forward, z = up. `heading_deg` is the direction the robot
 faces (its +y), measured counter-clockwise from world +x, as SimSpark's beam for the left team.
@@ -23,8 +30,11 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from sim._build import load
+from sim.agent_servo import VelocityServos
 from sim.model import DEFAULT_MODEL, Model, load_model
 from sim.options import WorldOptions
+
+_LOOPS = {"in-step": "SIM_LOOP_IN_STEP", "server": "SIM_LOOP_SERVER", "external": "SIM_LOOP_EXTERNAL"}
 
 class SimulationError(RuntimeError):
     """ODE failed or the state diverged; the world must be reset before stepping again."""
@@ -217,6 +227,8 @@ class World:
         s.dt = o.dt
         s.quickstep = 1 if o.solver == "quickstep" else 0
         s.kp = o.servo_kp
+        s.agent_loop = getattr(lib, _LOOPS[o.agent_loop])
+        VelocityServos.configure(ffi.addressof(s, "agent"), m, kp=o.servo_kp, dt=o.dt, predict=o.servo_predict)
         s.limit_quirk = 1 if o.limit_quirk else 0
         s.clamp_targets = 1 if o.clamp_targets else 0
         s.target_margin = o.target_margin
@@ -255,10 +267,13 @@ class World:
             if k < 0:
                 err = self.ffi.string(self._s.ode_error).decode(errors="replace").strip()
                 raise SimulationError(f"reset: settling failed ({self._why(k)}): {err}")
-            self._s.steps = 0
-            self._s.time = 0.0
-            self._s.fallen = 0
-            self.lib.sim_sense(self._s)
+            if self.options.agent_loop == "in-step":
+                self._s.steps = 0
+                self._s.time = 0.0
+                self._s.fallen = 0
+                self.lib.sim_sense(self._s)
+            else:   # the server loop's pipeline (answer in flight, perception held) carries on
+                self.lib.sim_restart_clock(self._s)
             p = self.torso_pos()
             self._start = (float(p[0]), float(p[1]), heading_of(self._out_field("torso_quat")))
         return self.sensors()
@@ -283,6 +298,37 @@ class World:
         arr = self._target_array(targets)
         self._targets[:] = arr
         self._target_view[:] = arr
+
+    def set_velocities(self, velocities: Mapping[str, float] | Sequence[float] | np.ndarray) -> None:
+        """agent_loop "external" only: velocity commands (rad/s) received for the next step, by name
+        (the others keep their motor velocity) or as a full array; realised as the server does."""
+        if self.options.agent_loop != "external":
+            raise ValueError(f"set_velocities: needs WorldOptions(agent_loop='external'), this world's is "
+                             f"{self.options.agent_loop!r} (use set_targets)")
+        s = self._s
+        if isinstance(velocities, Mapping):
+            items = [(self.model.joint_index(n), float(v)) for n, v in velocities.items()]
+        else:
+            arr = np.asarray(velocities, dtype=np.float64)
+            if arr.shape != (self.n_joints,):
+                raise ValueError(f"set_velocities: expected {self.n_joints} values, got shape {arr.shape}")
+            items = list(enumerate(float(v) for v in arr))
+        if not all(math.isfinite(v) for _, v in items):
+            raise ValueError("set_velocities: all values must be finite")
+        for i, v in items:
+            s.ext_vel[i] = v
+            s.ext_have[i] = 1
+
+    @property
+    def answer(self) -> np.ndarray:
+        """agent_loop "server": the velocities (rad/s) the agent sent in the last step, as the server
+        reads them (6 decimals); they act in the next step."""
+        return np.array([self._s.answer[i] for i in range(self.n_joints)])
+
+    def joint_angles(self) -> np.ndarray:
+        """The exact hinge angles now (rad; ground truth: in the server loop sensors().q is printed)."""
+        lib, s = self.lib, self._s
+        return np.array([lib.dJointGetHingeAngle(s.joint[i]) for i in range(self.n_joints)])
 
     def step(self, n: int = 1, targets: np.ndarray | None = None, stop_on_fall: bool = False) -> int:
         """Runs n physics steps (each options.dt). targets: None (hold the current targets) or an

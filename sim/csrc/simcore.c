@@ -1,4 +1,5 @@
-/* simcore: see simcore.h. Numbers and behaviours cited from ../shared/reference/nao/ (SimSpark). */
+/* simcore: see simcore.h. Numbers and behaviours cited from the SimSpark reference (physics.json,
+ * the reference README's "Agent protocol", "Latency" and "Surprising things"). */
 #include "simcore.h"
 
 #include <math.h>
@@ -100,7 +101,13 @@ int sim_layout(sim_t *s)
         memset(&s->jfb[i], 0, sizeof s->jfb[i]);
         dJointSetFeedback(s->joint[i], &s->jfb[i]);
         s->vel_cmd[i] = 0.0;
+        s->answer[i] = 0.0;
+        s->pending[i] = 0.0;
+        s->perc_q[i] = 0.0;
+        s->ext_have[i] = 0;
+        s->agent.last[i] = 0.0;
     }
+    s->have_pending = 0;
     memset(s->prev_vel, 0, sizeof s->prev_vel);
     s->steps = 0;
     s->time = 0.0;
@@ -176,6 +183,94 @@ static void servo(sim_t *s)
         /* SimSpark re-enables body1 (the child) when a non-zero velocity is commanded. */
         if (v != 0.0) dBodyEnable(dJointGetBody(j, 0));
     }
+}
+
+/* The server's HingeEffector::Realize for the commands received (have: NULL = every joint): the
+ * value is a float, clamped to the joint's max speed, written straight into dParamVel only while
+ * the angle is strictly inside (lo, hi) (otherwise the old velocity stays), and a non-zero command
+ * re-enables the child body even when it was ignored. */
+static void realize(sim_t *s, const double *v, const unsigned char *have)
+{
+    int i;
+    for (i = 0; i < s->n_joints; i++) {
+        dJointID j = s->joint[i];
+        float f, m;
+        double q;
+        if (have != NULL && !have[i]) continue;
+        f = (float)v[i];
+        m = (float)s->vmax[i];
+        if (f > m) f = m;
+        if (f < -m) f = -m;
+        q = dJointGetHingeAngle(j);
+        if (!s->limit_quirk || (q > s->lo[i] && q < s->hi[i])) {
+            dJointSetHingeParam(j, dParamVel, (double)f);
+            s->vel_cmd[i] = (double)f;
+        }
+        if ((float)v[i] != 0.0f) dBodyEnable(dJointGetBody(j, 0));
+    }
+}
+
+#define SIM_PI 3.14159265358979323846
+#define RAD2DEG (180.0 / SIM_PI)     /* as Python's math.degrees */
+#define DEG2RAD (SIM_PI / 180.0)     /* as the bridge's perception reader (sim/simspark/perception.py) */
+
+/* A value as the server prints it: 2 decimals (nearbyint: ties to even, as the formatter). */
+static double printed(double x)
+{
+    return nearbyint(x * 100.0) / 100.0;
+}
+
+/* The server's perception from the frame sense() filled (agent loops SERVER and EXTERNAL):
+ * - the accelerometer is computed before the step (PrePhysicsUpdate) from the two previous states,
+ *   so a perception carries the value our sense() computed one step earlier;
+ * - SERVER only, what the agent reads: HJ angles to 0.01 deg, GYR to 0.01 deg/s, ACC and FRP to
+ *   0.01, and dq as the bridge makes it, the difference of successive printed angles over dt. */
+static void perceive(sim_t *s, int stepped)
+{
+    double *o = s->out, a[3];
+    int i;
+    memcpy(a, &o[s->off_acc], sizeof a);
+    if (stepped) memcpy(&o[s->off_acc], s->acc_prev, sizeof a);
+    memcpy(s->acc_prev, a, sizeof a);
+    if (s->agent_loop != SIM_LOOP_SERVER) return;
+    for (i = 0; i < s->n_joints; i++) {
+        double q = printed(o[s->off_q + i] * RAD2DEG) * DEG2RAD;
+        o[s->off_dq + i] = stepped ? (q - s->perc_q[i]) / s->dt : 0.0;
+        o[s->off_q + i] = q;
+        s->perc_q[i] = q;
+    }
+    for (i = 0; i < 3; i++) {
+        o[s->off_gyro + i] = printed(o[s->off_gyro + i] * RAD2DEG) * DEG2RAD;
+        o[s->off_acc + i] = printed(o[s->off_acc + i]);
+    }
+    for (i = 0; i < 6; i++) {
+        o[s->off_foot_force + i] = printed(o[s->off_foot_force + i]);
+        o[s->off_foot_cop + i] = printed(o[s->off_foot_cop + i]);
+    }
+}
+
+/* One cycle's agent side and the server's realize, in the server's order (physics.json
+ * timing.cycle_order: realise the actions received -> send the perception of the previous cycle ->
+ * step -> compute perceptions). The agent answers the perception it holds (p_{k-1}, sent at the
+ * start of this cycle) with this step's targets; the server realises that answer at the start of
+ * the *next* cycle, so it acts in step k+1 and first shows in p_{k+1}: stamped T + 0.04 for the
+ * answer to the perception stamped T. (The server keeps p_k one cycle before sending it; here the
+ * answer waits that cycle instead: the same sequence, with the physics and the perception at the
+ * same instant.) */
+static void agent_cycle(sim_t *s)
+{
+    double v[SIM_MAX_JOINTS];
+    int i;
+    if (s->agent_loop == SIM_LOOP_EXTERNAL) {
+        realize(s, s->ext_vel, s->ext_have);
+        memset(s->ext_have, 0, sizeof s->ext_have);
+        return;
+    }
+    agent_servo_command(&s->agent, s->perc_q, s->target, NULL, v);
+    for (i = 0; i < s->n_joints; i++) s->answer[i] = agent_wire_velocity(v[i]);
+    if (s->have_pending) realize(s, s->pending, NULL);
+    memcpy(s->pending, s->answer, sizeof(double) * (size_t)s->n_joints);
+    s->have_pending = 1;
 }
 
 /* SimSpark DragController: before every step F -= k_lin v, T -= k_ang w on every part. */
@@ -309,6 +404,17 @@ static void sense(sim_t *s, int stepped)
 void sim_sense(sim_t *s)
 {
     sense(s, 0);
+    if (s->agent_loop != SIM_LOOP_IN_STEP) perceive(s, 0);
+}
+
+void sim_restart_clock(sim_t *s)
+{
+    s->steps = 0;
+    s->time = 0.0;
+    s->fallen = 0;
+    s->fall_time = 0.0;
+    s->out[s->off_time] = 0.0;
+    s->out[s->off_fallen] = 0.0;
 }
 
 static int finite3(const dReal *p)
@@ -331,7 +437,8 @@ int sim_step(sim_t *s, int n, const double *targets, double *rec, int stop_on_fa
     for (k = 0; k < n; k++) {
         if (targets != NULL)
             memcpy(s->target, targets + (size_t)k * (size_t)s->n_joints, sizeof(double) * (size_t)s->n_joints);
-        servo(s);
+        if (s->agent_loop == SIM_LOOP_IN_STEP) servo(s);
+        else agent_cycle(s);
         drag(s);
         if (s->push_steps > 0) {
             dBodyID t = s->body[s->imu_body];
@@ -356,6 +463,7 @@ int sim_step(sim_t *s, int n, const double *targets, double *rec, int stop_on_fa
         s->steps++;
         s->time = (double)s->steps * s->dt;   /* no accumulated rounding */
         sense(s, 1);
+        if (s->agent_loop != SIM_LOOP_IN_STEP) perceive(s, 1);
         if (rec != NULL) memcpy(rec + (size_t)k * (size_t)s->n_out, s->out, sizeof(double) * (size_t)s->n_out);
         if (stop_on_fall && s->fallen) {
             tl_active = NULL;

@@ -1,18 +1,27 @@
 /* simcore: the per-step work of the cpgwalk NAO simulator, in C so that a step costs no Python
  * callback. Python (sim/world.py) builds the ODE bodies, geoms and joints through cffi and fills
  * the handles and parameters below; sim_step() then runs whole batches of physics steps:
- * servo P loop -> drag -> push -> collision (near callback) -> dWorldStep -> sensors -> record.
+ * servo -> drag -> push -> collision (near callback) -> dWorldStep -> sensors -> record, where the
+ * servo is either a P loop inside the step (SIM_LOOP_IN_STEP) or the server's agent loop
+ * (SIM_LOOP_SERVER: realise the answer received, step, perceive; the agent answers with agent_servo).
  * All quantities SI (m, kg, s, rad, N, N·m). */
 #ifndef SIMCORE_H
 #define SIMCORE_H
 
 #include <ode/ode.h>
 
+#include "agent_servo.h"
+
 #define SIM_MAX_BODIES 32
 #define SIM_MAX_JOINTS 32
 #define SIM_MAX_GEOMS 32
 #define SIM_MAX_CONTACTS 4           /* contact points per geom pair (SimSpark: dCollide max 4) */
 #define SIM_OUT_MAX 640              /* doubles in one sensor frame (layout: sim_layout) */
+
+/* Who turns servo targets into hinge-motor velocities (sim_t.agent_loop, see sim_step). */
+#define SIM_LOOP_IN_STEP 0           /* a P servo inside the physics step on the exact angle, no delay */
+#define SIM_LOOP_SERVER 1            /* the server's agent loop: agent servo on the printed angles, two-cycle delay */
+#define SIM_LOOP_EXTERNAL 2          /* the server side alone: velocity commands come from outside (sim_t.ext_vel) */
 
 typedef struct {
     /* --- ODE handles, set by the builder --- */
@@ -29,6 +38,8 @@ typedef struct {
     dGeomID foot_geom[2];
 
     /* --- parameters --- */
+    int agent_loop;                  /* SIM_LOOP_* */
+    agent_servo_t agent;             /* SIM_LOOP_SERVER: the agent's servo (kp, prediction, target clamp) */
     double dt;                       /* s per step */
     int quickstep;                   /* 0: dWorldStep (SimSpark), 1: dWorldQuickStep */
     double kp;                       /* servo gain, 1/s: commanded rad/s per rad of error */
@@ -46,11 +57,18 @@ typedef struct {
 
     /* --- inputs --- */
     double target[SIM_MAX_JOINTS];   /* rad, servo targets */
+    double ext_vel[SIM_MAX_JOINTS];  /* SIM_LOOP_EXTERNAL: rad/s commands received for the next cycle ... */
+    unsigned char ext_have[SIM_MAX_JOINTS];  /* ... for the joints flagged here (cleared once realised) */
     double push_force[3];            /* N, world frame, applied at the torso centre ... */
     int push_steps;                  /* ... for this many more steps */
 
     /* --- state --- */
     double vel_cmd[SIM_MAX_JOINTS];  /* rad/s, the value last written to dParamVel */
+    double answer[SIM_MAX_JOINTS];   /* SIM_LOOP_SERVER: rad/s the agent sent in the last step, as read by the server */
+    double pending[SIM_MAX_JOINTS];  /* SIM_LOOP_SERVER: the answer the server realises at the start of the next step */
+    int have_pending;                /* 0 after a reset: the server has received nothing yet */
+    double perc_q[SIM_MAX_JOINTS];   /* rad, the angles of the perception the agent holds (as printed) */
+    double acc_prev[3];              /* server timing: the accelerometer value its next perception carries */
     double prev_vel[3];              /* torso linear velocity after the previous step */
     long steps;
     double time;
@@ -88,8 +106,12 @@ void sim_free(sim_t *s);
 int sim_layout(sim_t *s);
 /* Destroys the ODE world, spaces (with their geoms) and contact group held in s. */
 void sim_destroy_world(sim_t *s);
-/* Recomputes the sensor frame from the current state (after a reset), without stepping. */
+/* Recomputes the sensor frame from the current state (after a reset), without stepping; in the
+ * server loop this is the perception the agent holds before the first step. */
 void sim_sense(sim_t *s);
+/* Restarts the clock (steps, time, fall flag) and keeps everything else: the server loop's pipeline
+ * (the answer in flight, the perception held, the accelerometer's previous value) survives a settle. */
+void sim_restart_clock(sim_t *s);
 /* Runs n steps. targets: NULL (keep s->target) or n x n_joints rad, row k used in step k.
  * rec: NULL or room for n x n_out doubles, frame k written after step k.
  * stop_on_fall: return early after the step in which the fall is detected.

@@ -18,7 +18,9 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from sim.options import AGENT_LOOPS, WorldOptions
 from sim.trajectory import read_trajectory
+from sim.world import World
 
 from .joints import JOINT_NAMES
 from .ode_device import OdeDevice
@@ -53,9 +55,11 @@ class PoseCheck:
 
 
 def check(gait: Path = DEFAULT_GAIT, seconds: float = 6.0, heading_deg: float = 30.0, ramp_s: float = 0.5,
-          progress: bool = False) -> PoseCheck:
+          progress: bool = False, agent_loop: str = "server") -> PoseCheck:
+    """agent_loop: our simulator's (sim.options.AGENT_LOOPS); "server" gives the estimator the
+    server's timing (its accelerometer value is one cycle older than the angles)."""
     tr = read_trajectory(gait, known_joints=JOINT_NAMES)
-    dev = OdeDevice(beam=(0.0, 0.0, heading_deg))
+    dev = OdeDevice(World(WorldOptions(agent_loop=agent_loop)), beam=(0.0, 0.0, heading_deg))
     f = dev.start()
     p0 = f.truth["position"]
     h0 = math.radians(f.truth["heading_deg"])
@@ -120,12 +124,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, default=6.0)
     ap.add_argument("--heading", type=float, default=30.0, help="start heading, deg")
     ap.add_argument("--plot", type=Path, default=None)
+    ap.add_argument("--agent-loop", choices=AGENT_LOOPS[:2], default="server",
+                    help="our simulator's servo loop (default: the server's)")
     args = ap.parse_args(argv)
     if not args.seconds > 0:
         print("pose_check: --seconds must be > 0", file=sys.stderr)
         return 1
     try:
-        res = check(args.gait, args.seconds, args.heading, progress=True)
+        res = check(args.gait, args.seconds, args.heading, progress=True, agent_loop=args.agent_loop)
     except (OSError, ValueError) as e:
         print(f"pose_check: {e}", file=sys.stderr)
         return 1

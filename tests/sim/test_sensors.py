@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from sim.options import WorldOptions
 from sim.record import Recorder, Recording
 from sim.world import World, quat_to_rot
 
@@ -14,8 +15,9 @@ from sim.world import World, quat_to_rot
 @pytest.mark.parametrize("ankle", [0.0, 0.06, -0.06])
 def test_centre_of_pressure_is_under_the_centre_of_mass(ankle: float) -> None:
     """Standing still, the ground reaction balances gravity: the force-weighted CoP of both feet
-    (FRP c and f, foot frames) lies on the vertical through the CoM. Leaning moves both."""
-    w = World()
+    (FRP c and f, foot frames) lies on the vertical through the CoM. Leaning moves both. The exact
+    sensors (the in-step loop: the server loop prints c to 0.01 m, as the server does)."""
+    w = World(WorldOptions(agent_loop="in-step"))
     w.reset(heading_deg=120.0, settle_s=0.5, targets={"rlj5": ankle, "llj5": ankle})
     w.step(100)
     s = w.sensors()

@@ -1,4 +1,6 @@
-"""Servos on a robot held by the torso (WorldOptions.fixed_torso): speed limit, settling, stops."""
+"""The in-step servo (WorldOptions(agent_loop="in-step"): a P loop inside the physics step on the
+exact angle) on a robot held by the torso (WorldOptions.fixed_torso): speed limit, settling, stops.
+The server loop's servo has its own tests (test_server_loop.py)."""
 from __future__ import annotations
 
 import numpy as np
@@ -29,11 +31,11 @@ def _limits(w: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @pytest.fixture(scope="module")
 def step_run() -> tuple[World, Recording, np.ndarray]:
-    w = World(WorldOptions(fixed_torso=True))
+    w = World(WorldOptions(agent_loop="in-step", fixed_torso=True))
     lo, hi, _ = _limits(w)
     # the larger side of each joint's range, 80 % of the way: every step is > 0.6 rad
     target = np.where(hi > -lo, 0.8 * hi, 0.8 * lo)
-    w, r = _run(WorldOptions(fixed_torso=True), [(target, 150)])
+    w, r = _run(WorldOptions(agent_loop="in-step", fixed_torso=True), [(target, 150)])
     return w, r, target
 
 
@@ -64,10 +66,10 @@ def test_servo_settles_on_the_target(step_run: tuple[World, Recording, np.ndarra
 
 
 def test_joint_limits_hold_when_targets_lie_beyond_them() -> None:
-    w = World(WorldOptions(fixed_torso=True))
+    w = World(WorldOptions(agent_loop="in-step", fixed_torso=True))
     lo, hi, _ = _limits(w)
     beyond = np.where(hi > -lo, hi + 0.5, lo - 0.5)
-    w, r = _run(WorldOptions(fixed_torso=True), [(beyond, 150), (np.zeros(22), 150)])
+    w, r = _run(WorldOptions(agent_loop="in-step", fixed_torso=True), [(beyond, 150), (np.zeros(22), 150)])
     q = r.field("q")
     pushing = q[:150]                  # targets beyond the stops: held within 1 mrad of them
     assert np.all(pushing >= lo - 1e-3) and np.all(pushing <= hi + 1e-3)
@@ -84,7 +86,7 @@ def test_joint_limits_hold_when_targets_lie_beyond_them() -> None:
 def test_unclamped_targets_overshoot_a_stop_by_at_most_one_step_of_travel() -> None:
     """Raw SimSpark behaviour (an agent sending beyond-range targets): ODE checks a stop at the
     start of a step, so the joint can pass it by vmax·dt before the stop pushes it back."""
-    opts = WorldOptions(fixed_torso=True, clamp_targets=False)
+    opts = WorldOptions(agent_loop="in-step", fixed_torso=True, clamp_targets=False)
     w = World(opts)
     lo, hi, vmax = _limits(w)
     beyond = np.where(hi > -lo, hi + 0.5, lo - 0.5)
@@ -97,7 +99,7 @@ def test_unclamped_targets_overshoot_a_stop_by_at_most_one_step_of_travel() -> N
 
 def test_effort_reports_the_holding_torque() -> None:
     """Hip pitch of a leg held 80° forward carries the leg's weight: effort ≈ m g r (statics)."""
-    opts = WorldOptions(fixed_torso=True)
+    opts = WorldOptions(agent_loop="in-step", fixed_torso=True)
     w, r = _run(opts, [({"rlj3": np.radians(80.0)}, 100)])  # type: ignore[list-item]
     i = w.model.joint_index("rlj3")
     names = w.body_names
@@ -118,7 +120,7 @@ def test_limit_quirk_ignores_commands_at_a_stop() -> None:
     without the quirk it follows."""
     held = {}
     for quirk in (True, False):
-        opts = WorldOptions(fixed_torso=True, target_margin=0.0, limit_quirk=quirk)
+        opts = WorldOptions(agent_loop="in-step", fixed_torso=True, target_margin=0.0, limit_quirk=quirk)
         w, r = _run(opts, [({"hj1": -3.0}, 150), ({"hj1": 0.0}, 100)])  # type: ignore[list-item]
         held[quirk] = r.field("q")[-1, w.model.joint_index("hj1")]
     assert held[True] == pytest.approx(np.radians(-120.0), abs=1e-6)

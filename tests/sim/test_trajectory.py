@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from sim.options import WorldOptions
 from sim.rollout import rollout
 from sim.trajectory import TrajectoryError, read_trajectory
 from sim.world import World
@@ -49,11 +50,12 @@ def test_bad_files_give_one_line_with_the_line_number(tmp_path: Path, text: str,
     assert "\n" not in str(e.value)
 
 
-def test_replay_drives_the_named_joints_and_holds_the_rest(tmp_path: Path) -> None:
+@pytest.mark.parametrize("loop", ["server", "in-step"])
+def test_replay_drives_the_named_joints_and_holds_the_rest(tmp_path: Path, loop: str) -> None:
     t = np.arange(0, 1.0, 0.01)
     rows = "\n".join(f"{v:.2f},{0.3 * np.sin(2 * np.pi * v):.6f}" for v in t)
     p = _write(tmp_path, "t,hj1\n" + rows + "\n")
-    w = World()
+    w = World(WorldOptions(agent_loop=loop))
     tr = read_trajectory(p, w.joint_names)
     from sim.record import Recorder, Recording
     rec = Recorder()
@@ -63,13 +65,21 @@ def test_replay_drives_the_named_joints_and_holds_the_rest(tmp_path: Path) -> No
     r = Recording(rec.frames(), rec.meta)
     i = w.model.joint_index("hj1")
     q, tt = r.field("q"), r.field("time")
-    # the head yaw follows the file through the servo: a P loop into a velocity motor that reaches
-    # its commanded speed within the step is the first-order filter q += kp dt (target - q)
+    # the head yaw follows the file through the servo into a velocity motor that reaches its
+    # commanded speed within the step (the head is light): in-step, the first-order filter
+    # q += kp dt (target - q); in the server loop the command of step k answers the angle printed
+    # after step k-1 (predicted one step on) and moves the joint in step k+1
     target = tr.targets(w.joint_names, tt)[:, i]
-    a = w.options.servo_kp * w.options.dt
-    expect, qk = np.empty_like(tt), 0.0
+    kp, dt = w.options.servo_kp, w.options.dt
+    expect, qk, v_prev, v_now = np.empty_like(tt), 0.0, 0.0, 0.0
     for k in range(tt.size):
-        qk += a * (target[k] - qk)
+        if loop == "in-step":
+            qk += kp * dt * (target[k] - qk)
+        else:
+            seen = np.radians(round(np.degrees(expect[k - 1]), 2)) if k else 0.0
+            qk += dt * v_now                      # the answer of the previous step acts now
+            v_now = min(max(kp * (target[k] - (seen + dt * v_prev)), -6.1395), 6.1395)
+            v_prev = v_now
         expect[k] = qk
     assert np.abs(q[:, i] - expect).max() < 2e-3
     assert np.ptp(q[:, i]) > 0.5

@@ -4,13 +4,16 @@ FakeServer (fake_server.py) has a kinematic joint model and no ground, so a robo
 walk. This subclass keeps its protocol side (framing, sync/real-time timing, the cycle order with
 its T + 0.04 latency, the command checks and records) and replaces the body with sim.world.World:
 
-- the hinge effectors take velocities (rad/s) as the server's do: each cycle the commanded
-  velocity v becomes our servo's target q + v / kp, so the C layer's P loop
-  (v = clamp(kp (target - q), 6.1395), sim/csrc/simcore.c) drives the ODE motor at exactly v
-  for the step, clamped as the server clamps;
+- the hinge effectors take velocities (rad/s) as the server's do: the world runs without a servo
+  (WorldOptions(agent_loop="external")) and every effector command received is realised at the
+  start of the next cycle as the server's HingeEffector does it (a float into dParamVel, clamped to
+  the joint's max speed, ignored while the joint is not strictly inside its range, a non-zero
+  command re-enabling the body), in the server's cycle order: realise, send the perception of the
+  previous cycle, step, compute the next perception;
 - the perception is built from the world's sensors and printed as the server prints: HJ in deg,
-  GYR in deg/s, ACC (a - g, torso frame), FRP (contact point and force in the foot frame, only
-  while the foot touches), all with 2 decimals; `beam` rebuilds the robot at (x, y, heading).
+  GYR in deg/s, ACC (a - g, torso frame, computed before the step as the server does), FRP
+  (contact point and force in the foot frame, only while the foot touches), all with 2 decimals;
+  `beam` rebuilds the robot at (x, y, heading).
 
 So a test can run the whole chain (firmware -> bus -> bridge -> server protocol -> physics) and
 compare the bridge's pose *estimate* with this server's ground truth (`truth()`), which a real
@@ -24,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.options import WorldOptions
 from sim.world import World
 from tests.simspark.fake_server import FakeServer
 
@@ -31,9 +35,8 @@ from tests.simspark.fake_server import FakeServer
 class OdeServer(FakeServer):
     def __init__(self, **kw: Any) -> None:
         super().__init__(**kw)
-        self.world = World()
+        self.world = World(WorldOptions(agent_loop="external"))
         self.world.reset(x=-2.0, y=0.0, heading_deg=0.0)
-        self.kp = self.world.options.servo_kp
         self._names = self.world.joint_names
         self._truth_lock = threading.Lock()
         self.truth_at: dict[float, tuple[np.ndarray, float, bool]] = {}   # message time -> torso truth
@@ -46,19 +49,25 @@ class OdeServer(FakeServer):
 
     def _realize(self) -> None:
         beam = self.beam
-        super()._realize()                 # effector velocities into self.v (clamped), init, beam
-        if self.beam is not None and self.beam is not beam:
-            x, y, deg = self.beam
-            with self._truth_lock:
+        received: dict[str, float] = {}
+        for head, args in self._queue:      # the commands as the server reads them
+            if head in self.eff_to_joint:
+                try:
+                    received[self.eff_to_joint[head]] = float(args[0])
+                except (ValueError, IndexError):
+                    pass
+        super()._realize()                 # init, beam, the fake's own joint bookkeeping
+        with self._truth_lock:
+            if self.beam is not None and self.beam is not beam:
+                x, y, deg = self.beam
                 self.world.reset(x=x, y=y, heading_deg=deg)
-            self._sync_q()
+            if received:
+                self.world.set_velocities(received)   # realised at the start of the next step
+        self._sync_q()
 
     def _step(self) -> None:
         self.sim_time = round(self.sim_time + 0.02, 6)
-        s = self.world.sensors()
-        targets = np.array([q + self.v[n] / self.kp for n, q in zip(self._names, s.q)])
         with self._truth_lock:
-            self.world.set_targets(targets)
             self.world.step(1)
         self._sync_q()
 

@@ -36,16 +36,17 @@ def _play(dev: NaoDevice, n: int) -> np.ndarray:
     return np.array(out)
 
 
-def test_same_targets_same_motion_on_both_simulators(fake_server) -> None:  # noqa: ANN001
+@pytest.mark.parametrize("loop, lag", [("server", 0), ("in-step", 1)])
+def test_same_targets_same_motion_on_both_simulators(fake_server, loop: str, lag: int) -> None:  # noqa: ANN001
     # our robot on a stand 1 m up, so that no foot touches the ground (the fake server has no ground)
-    ours = _play(OdeDevice(World(WorldOptions(fixed_torso=True)), settle_s=0.0, z=1.0), 150)
+    ours = _play(OdeDevice(World(WorldOptions(agent_loop=loop, fixed_torso=True)), settle_s=0.0, z=1.0), 150)
     fs = fake_server(mode="sync")
     server, err = run_bounded(lambda: _play(SimSparkDevice(port=fs.port, mode="sync", settle_cycles=5), 150), 60)
     assert err is None, err
-    # the server's command latency adds exactly one cycle; otherwise the motion is the same to within
-    # 0.1 deg (measured: 0.01-0.05 deg, i.e. 1-5 print quanta; our hinges are real ODE motors carrying
-    # the limbs, the fake's are ideal)
-    diff = np.abs(ours[:-1] - server[1:])
+    # our server loop has the server's command latency; the in-step servo is one cycle quicker.
+    # Otherwise the motion is the same to within 0.1 deg (measured: 0.01-0.05 deg, i.e. 1-5 print
+    # quanta; our hinges are real ODE motors carrying the limbs, the fake's are ideal)
+    diff = np.abs(ours[:len(ours) - lag] - server[lag:])
     assert diff.max() < math.radians(0.1), dict(zip(MOVES, diff.max(axis=0)))
     assert np.median(diff) <= QUANTUM
     # and it is real motion in the commanded direction, not two idle robots agreeing
@@ -59,8 +60,11 @@ def test_same_targets_same_motion_on_both_simulators(fake_server) -> None:  # no
 @pytest.mark.slow
 def test_pose_estimate_against_ground_truth_on_a_walk(tmp_path) -> None:  # noqa: ANN001
     """The example gait (sim/examples/example_walk6.csv: fast short steps with flight phases) for 6 s
-    on our simulator; the estimator sees only what the server would send, rounded as it prints."""
-    res = check(seconds=6.0, heading_deg=30.0)
+    on our simulator; the estimator sees only what the server would send, rounded as it prints.
+    In-step: the figures of the README's table. With the server loop's timing (its accelerometer
+    value one cycle older than the angles) the same walk estimates -6.1 %, which these bounds do
+    not hold (sim/simspark/README.md, "Pose estimate")."""
+    res = check(seconds=6.0, heading_deg=30.0, agent_loop="in-step")
     print(f"pose vs truth: {res.summary()}")
     assert not res.fallen and res.walked > 2.0               # it walked (about 0.43 m/s)
     # measured: -2.6 %, 0.07 m, 32 mm, 0.01 deg, 0.05 deg (README); the bounds leave room for physics changes

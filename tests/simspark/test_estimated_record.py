@@ -28,7 +28,7 @@ def test_body_kinematics_match_our_simulators_bodies() -> None:
     w.step(100)
     s = w.sensors()
     assert abs(s.q[w.model.joint_index("rlj4")] + 0.8) < 0.01       # the posture was reached
-    pos, rot = BodyKinematics(w.model).poses(s.q)
+    pos, rot = BodyKinematics(w.model).poses(w.joint_angles())   # exact (s.q is printed to 0.01 deg)
     r_t, p_t = quat_to_rot(s.torso_quat), s.torso_pos
     for i, b in enumerate(w.body_names):
         bp, bq = w.body_pose(b)
