@@ -95,7 +95,8 @@ class DemoOptions:
     nv_dir: Optional[Path] = None      # acceptance only: reuse stored parameters (no learning)
     hold_posture: bool = True          # teach the teacher's non-zero posture joints as constant columns
     soft_start: bool = True            # walks start from standing through the teacher's blend-in (softstart.py)
-    servo_kp: Optional[float] = None   # simulator servo gain (default: the teacher's open_loop.servo_kp, else 25)
+    servo_kp: Optional[float] = None   # simulator servo gain (default: the teacher's open_loop.servo_kp, else the simulator's)
+    loop: Optional[dict] = None        # the simulator's servo loop, WorldOptions keywords (default: the teacher's open_loop)
     reflex: bool = True                # walks run the firmware's heading reflex when the teacher names one
     heading_reflex: Any = None         # teachers.heading.HeadingParams the walks use (from the teacher), or None
     compare_open_loop: bool = True     # acceptance: also play the teacher open loop from each start
@@ -179,13 +180,14 @@ def cpg_teacher(tch: Any, out: Path) -> tuple[Any, Path, list[str]]:
     return _teacher(path), path, held
 
 
-def teacher_servo_kp(tch: Any) -> Optional[float]:
-    """The servo gain the teacher was tuned and measured with (its open_loop metadata), if any."""
+def teacher_loop(tch: Any) -> dict:
+    """The servo loop the teacher was tuned and measured in (its open_loop metadata:
+    teachers.walk_eval.loop_of), as WorldOptions keywords; {} = the simulator's defaults."""
+    from teachers.walk_eval import loop_of
     try:
-        v = json.loads(tch.metadata.get("open_loop", "{}")).get("servo_kp")
+        return loop_of(json.loads(tch.metadata.get("open_loop", "{}")))
     except (ValueError, AttributeError):
-        return None
-    return float(v) if v is not None else None
+        return {}
 
 
 def teacher_reflex(tch: Any) -> Any:
@@ -205,7 +207,7 @@ def reflex_fw_args(o: DemoOptions) -> tuple[str, ...]:
 
 def world_options(o: DemoOptions) -> Any:
     from sim.options import WorldOptions
-    return WorldOptions() if o.servo_kp is None else WorldOptions(servo_kp=o.servo_kp)
+    return WorldOptions(**{**(o.loop or {}), **({} if o.servo_kp is None else {"servo_kp": o.servo_kp})})
 
 
 def _run_cfg(o: DemoOptions, **kw: Any) -> Any:
@@ -545,19 +547,25 @@ def run_demo(o: DemoOptions, do_learn: bool = True, do_walk: bool = True,
     src = _teacher(o.teacher)
     o.out.mkdir(parents=True, exist_ok=True)
     tch, taught, held = cpg_teacher(src, o.out) if o.hold_posture else (src, Path(o.teacher), [])
-    o = dataclasses.replace(o, teacher=taught, servo_kp=o.servo_kp if o.servo_kp is not None else teacher_servo_kp(src),
+    o = dataclasses.replace(o, teacher=taught, loop=o.loop if o.loop is not None else teacher_loop(src),
                             heading_reflex=teacher_reflex(src) if o.reflex else None)
+    from teachers.walk_eval import loop_record
+    try:
+        servo = loop_record(world_options(o).to_dict())
+    except ValueError as e:
+        raise DemoError(f"demo: {e}", 2) from None
     joints = tuple(tch.joints)
     report: dict[str, Any] = {"teacher": str(src.path), "taught": str(taught), "period_s": tch.period,
                               "joints": list(joints), "held_by_cpg": held, "learn_on": o.learn_on,
-                              "servo_kp": o.servo_kp,
+                              "servo_loop": servo,
                               "heading_reflex": o.heading_reflex.to_json() if o.heading_reflex is not None else None}
     _say(f"demo: teacher {src.path} ({tch.period:.4f} s period, {1 / tch.period:.2f} Hz), CPG joints "
          f"{' '.join(j for j in joints if j not in held)}"
          + (f"; posture held through the CPG (constant columns, {taught}): "
             + ", ".join(f"{j} {tch.column(j)[0]:+.3f} rad" for j in held) if held else ""))
-    if o.servo_kp is not None:
-        _say(f"demo: simulator servo gain {o.servo_kp:g} 1/s (the teacher's; the simulator's default is 25)")
+    _say(f"demo: simulator servo loop {servo['agent_loop']}, gain {servo['servo_kp']:g} 1/s"
+         + (", prediction" if servo["agent_loop"] == "server" and servo["servo_predict"] else "")
+         + (" (the teacher's)" if o.servo_kp is None else ""))
     if o.heading_reflex is not None:
         _say(f"demo: walks with the firmware's heading reflex (gyro yaw -> hip yaw-pitch toe-out; gain, gain_i, u_max "
              f"{o.heading_reflex.option()}, the teacher's): the one sensory feedback, on posture joints, not the CPG")
@@ -717,7 +725,10 @@ def add_arguments(ap: argparse.ArgumentParser, acceptance: bool = False) -> None
                     help=f"seed of the start conditions (default {seed}: teachers.walk_eval's held-out conditions, "
                          "those of the teacher files' open-loop figures)")
     ap.add_argument("--servo-kp", type=float, default=None,
-                    help="simulator servo gain, 1/s (default: the teacher's open_loop.servo_kp, else the simulator's 25)")
+                    help="simulator servo gain, 1/s (default: the teacher's open_loop.servo_kp, else the simulator's)")
+    ap.add_argument("--agent-loop", choices=("server", "in-step"), default=None,
+                    help="the simulator's servo loop (default: the teacher's; the server's agent loop for a teacher "
+                         "tuned in it, the in-step servo for one measured before it existed)")
     ap.add_argument("--no-reflex", action="store_true",
                     help="walk without the firmware's heading reflex even if the teacher names one (open loop)")
     ap.add_argument("--no-open-loop", action="store_true",
@@ -752,6 +763,7 @@ def main(args: argparse.Namespace, acceptance: bool = False) -> int:
                     walk_s=args.walk_s, settle_s=args.settle, bus=args.bus, port=args.port, gif=args.gif,
                     progress=not args.no_progress, hold_posture=not args.no_hold_posture,
                     soft_start=not args.hard_start, servo_kp=args.servo_kp, compare_open_loop=not args.no_open_loop,
+                    loop=None if args.agent_loop is None else {"agent_loop": args.agent_loop},
                     reflex=not args.no_reflex)
     if acceptance:
         o.nv_dir = args.nv_dir

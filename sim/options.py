@@ -41,7 +41,8 @@ class WorldOptions:
     angular_drag: float = 0.01        # N·m·s/rad
     # --- servos ---
     agent_loop: str = "server"        # see AGENT_LOOPS
-    servo_kp: float = 25.0            # 1/s: rad/s commanded per rad of error (kp·dt = 0.5 at 20 ms)
+    servo_kp: float = 40.0            # 1/s: rad/s commanded per rad of error (kp·dt = 0.8 at 20 ms; measured
+                                      # best under the server loop, sim/simspark/README.md)
     servo_predict: bool = True        # server loop: the P law on the angle predicted for when the command acts
     limit_quirk: bool = True          # SimSpark: commands ignored while a joint is at/beyond a stop
     clamp_targets: bool = True        # in-step: servo targets clamped to the joint range (as agents and the firmware do)

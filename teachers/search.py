@@ -169,10 +169,11 @@ _WORLD: Any = None
 
 
 def run_rollout(gait_json: dict[str, Any], cond: Any, seconds: float, ramp_s: float,
-                servo_kp: float | None = None, reflex: dict[str, float] | None = None,
+                loop: dict[str, Any] | None = None, reflex: dict[str, float] | None = None,
                 as_file: bool = False) -> dict[str, Any]:
     """One rollout in a worker process (its World is built once per process and reused).
-    servo_kp: None = the simulator's default servo gain; reflex: the heading reflex's parameters
+    loop: the servo loop (sim.options.WorldOptions keywords agent_loop, servo_kp, servo_predict;
+    None = the simulator's defaults, the server's agent loop); reflex: the heading reflex's parameters
     (teachers.heading, as JSON) or None for a pure open-loop walk; as_file: play the rows of the
     teacher file the gait makes (as committed: 9 decimals, interpolated between samples) instead
     of the analytic gait. A walk is chaotic, so the final choice is made on what is committed."""
@@ -180,7 +181,7 @@ def run_rollout(gait_json: dict[str, Any], cond: Any, seconds: float, ramp_s: fl
     from sim.options import WorldOptions
     from sim.world import World
     from teachers.walk_eval import gait_targets, play
-    opts = WorldOptions() if servo_kp is None else WorldOptions(servo_kp=servo_kp)
+    opts = WorldOptions(**(loop or {}))
     if _WORLD is None or _WORLD.options != opts:
         _WORLD = World(opts)
     g = Gait.from_json(gait_json)
@@ -244,8 +245,18 @@ class Settings:
     init: str | None
     weights: Weights = Weights()
     servo_kp: float | None = None
+    agent_loop: str = "server"
+    servo_predict: bool = True
     target_speed_limit: float = TARGET_SPEED_LIMIT
     heading_reflex: dict[str, float] | None = None   # teachers.heading.HeadingParams.to_json()
+
+
+def loop_options(st: Settings) -> dict[str, Any]:
+    """The rollouts' servo loop as WorldOptions keywords."""
+    out: dict[str, Any] = {"agent_loop": st.agent_loop, "servo_predict": st.servo_predict}
+    if st.servo_kp is not None:
+        out["servo_kp"] = st.servo_kp
+    return out
 
 
 def _write_pickle(path: Path, obj: object) -> None:
@@ -279,7 +290,7 @@ def evaluate_candidates(engine: Engine, xs: list[np.ndarray], spec: GaitSpec, co
         g, pen = repair(Gait.from_vector(spec, x), st.target_speed_limit)
         gaits.append((g, pen))
     seconds, w = st.seconds, st.weights
-    items = [(g.to_json(), c, seconds, st.ramp_s, st.servo_kp, st.heading_reflex) for g, _ in gaits for c in conds]
+    items = [(g.to_json(), c, seconds, st.ramp_s, loop_options(st), st.heading_reflex) for g, _ in gaits for c in conds]
     res = engine.map(run_rollout, items, bar)
     out = []
     for i, (g, pen) in enumerate(gaits):
@@ -354,7 +365,7 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
     cands = [("mean", mean_gait)] + [(f"best of gen {g}", Gait.from_json(j)) for _, g, j in top]
     conds = start_conditions(final_starts, seed=HELD_OUT_SEED)
     fbar = tqdm(total=len(cands) * len(conds), desc="final check", unit="walk", disable=not progress, dynamic_ncols=True)
-    items = [(g.to_json(), c, final_seconds, st.ramp_s, st.servo_kp, st.heading_reflex, True) for _, g in cands for c in conds]
+    items = [(g.to_json(), c, final_seconds, st.ramp_s, loop_options(st), st.heading_reflex, True) for _, g in cands for c in conds]
     res = engine.map(run_rollout, items, fbar)
     fbar.close()
     scored = []
@@ -372,7 +383,7 @@ def run_search(st: Settings, out: Path, engine: Engine, resume: bool, progress: 
     base = {"seed": st.seed}
     reflex = HeadingParams.from_json(st.heading_reflex) if st.heading_reflex is not None else None
     open_loop, summary = measure_params(gait, base, final_seconds, final_starts, HELD_OUT_SEED, st.ramp_s, progress,
-                                        servo_kp=st.servo_kp, reflex=reflex)
+                                        loop=loop_options(st), reflex=reflex)
     meta: dict[str, Any] = {
         "seed": st.seed,
         **({"heading_reflex": st.heading_reflex} if st.heading_reflex is not None else {}),
@@ -412,8 +423,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         ap.add_argument(f"--w-{f.name.replace('_', '-')}", type=float, default=f.default,
                         help=f"cost weight {f.name} (default {f.default})")
     ap.add_argument("--servo-kp", type=float, default=None,
-                    help="servo (drive position loop) gain in the simulator, 1/s (default: the simulator's 25, the "
-                         "server's); recorded in the teacher's open_loop metadata, and the HIL's drives use it")
+                    help="servo (drive position loop) gain in the simulator, 1/s (default: the simulator's, which the "
+                         "bridge to the real server uses too); recorded in the teacher's open_loop metadata, and the "
+                         "HIL's drives use it")
+    ap.add_argument("--agent-loop", choices=("server", "in-step"), default="server",
+                    help="the simulator's servo loop (default: the server's agent loop, with its two-cycle delay, "
+                         "which a teacher for the real server must be tuned in)")
+    ap.add_argument("--no-predict", action="store_true",
+                    help="server loop: the agent servo's P law on the perceived angle, not the predicted one")
     ap.add_argument("--target-speed-limit", type=float, default=TARGET_SPEED_LIMIT,
                     help=f"bound on the teacher's target speed, rad/s (default {TARGET_SPEED_LIMIT:.4f}, 5x the motor "
                          "limit: the servo clamps the joint; the motor limit 6.1395 asks for followable targets)")
@@ -449,8 +466,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             print(str(e), file=sys.stderr)
             return 1
     wts = Weights(**{f.name: getattr(a, "w_" + f.name) for f in fields(Weights)})
+    try:
+        from sim.options import WorldOptions
+        WorldOptions(**({"agent_loop": a.agent_loop} | ({} if a.servo_kp is None else {"servo_kp": a.servo_kp})))
+    except ValueError as e:
+        print(f"search: {e}", file=sys.stderr)
+        return 2
     st = Settings(a.joints, a.harmonics, a.seconds, a.starts, a.popsize, a.generations, a.sigma, a.seed, a.ramp, a.init, wts,
-                  a.servo_kp, a.target_speed_limit, reflex)
+                  a.servo_kp, a.agent_loop, not a.no_predict, a.target_speed_limit, reflex)
     try:
         engine = Engine(a.workers, a.scheduler)
     except (OSError, TimeoutError) as e:

@@ -26,7 +26,7 @@ import argparse
 import json
 import math
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -43,6 +43,30 @@ HELD_OUT_SEED = 20261214
 DEFAULT_RAMP_S = 0.5
 
 TargetFn = Callable[[npt.NDArray[np.float64], float], npt.NDArray[np.float64]]   # (times, phase0) -> (n, 22)
+LOOP_KEYS = ("agent_loop", "servo_kp", "servo_predict")   # the servo loop, as sim.options.WorldOptions names it
+
+
+def loop_of(open_loop: Mapping[str, object] | None) -> dict[str, object]:
+    """The simulator's servo loop a teacher's figures were measured in, from its `open_loop`
+    metadata, as sim.options.WorldOptions keywords ({} = the simulator's defaults: the server's
+    agent loop). Files measured before the server loop existed name no `agent_loop`: they were
+    measured with the in-step servo, so that is what they get."""
+    if not open_loop:
+        return {}
+    out: dict[str, object] = {"agent_loop": str(open_loop.get("agent_loop", "in-step"))}
+    if open_loop.get("servo_kp") is not None:
+        out["servo_kp"] = float(open_loop["servo_kp"])  # type: ignore[arg-type]
+    if open_loop.get("servo_predict") is not None:
+        out["servo_predict"] = bool(open_loop["servo_predict"])
+    return out
+
+
+def loop_record(loop: Mapping[str, object] | None) -> dict[str, object]:
+    """The servo loop written out in full (every LOOP_KEYS entry, defaults filled in): what a
+    teacher file's open_loop metadata records, so that it says which loop its figures are from."""
+    from sim.options import WorldOptions
+    o = WorldOptions(**dict(loop or {}))  # type: ignore[arg-type]
+    return {k: getattr(o, k) for k in LOOP_KEYS}
 
 
 @dataclass(frozen=True)
@@ -215,13 +239,14 @@ class Summary:
 
 
 def evaluate(targets_fn_factory: Callable[[Sequence[str]], TargetFn], seconds: float, starts: int, seed: int,
-             ramp_s: float = 0.5, progress: bool = True, servo_kp: float | None = None,
+             ramp_s: float = 0.5, progress: bool = True, loop: Mapping[str, object] | None = None,
              reflex: HeadingParams | None = None) -> Summary:
+    """loop: the servo loop (WorldOptions keywords, LOOP_KEYS; None = the simulator's defaults)."""
     from tqdm import tqdm
 
     from sim.options import WorldOptions
     from sim.world import World
-    w = World(WorldOptions() if servo_kp is None else WorldOptions(servo_kp=servo_kp))
+    w = World(WorldOptions(**dict(loop or {})))  # type: ignore[arg-type]
     fn = targets_fn_factory(w.joint_names)
     runs = []
     for c in tqdm(start_conditions(starts, seed), desc="open-loop walks", unit="walk", disable=not progress):
@@ -231,15 +256,15 @@ def evaluate(targets_fn_factory: Callable[[Sequence[str]], TargetFn], seconds: f
 
 def measure_params(gait, meta: dict[str, object], seconds: float = 30.0, starts: int = 5,  # noqa: ANN001 - Gait
                    seed: int = HELD_OUT_SEED, ramp_s: float = DEFAULT_RAMP_S, progress: bool = True,
-                   servo_kp: float | None = None, reflex: HeadingParams | None = None) -> tuple[dict[str, object], Summary]:
+                   loop: Mapping[str, object] | None = None, reflex: HeadingParams | None = None) -> tuple[dict[str, object], Summary]:
     """The open-loop figures of the teacher file that `gait` + `meta` make: its rows are played
     (not the analytic gait), so the figures are those of the committed CSV."""
     from teachers.gait import teacher_from_params
     from teachers.teacher_file import format_teacher, parse_teacher
     # through the file's text: the rows played are the 9-decimal values the CSV holds, bit for bit
     tch = parse_teacher(format_teacher(teacher_from_params(gait, meta)))
-    s = evaluate(lambda names: teacher_targets(tch, names), seconds, starts, seed, ramp_s, progress, servo_kp, reflex)
-    extra: dict[str, object] = {} if servo_kp is None else {"servo_kp": servo_kp}
+    s = evaluate(lambda names: teacher_targets(tch, names), seconds, starts, seed, ramp_s, progress, loop, reflex)
+    extra: dict[str, object] = loop_record(loop)
     if reflex is not None:
         extra["heading_reflex"] = reflex.to_json()
     return {**s.as_meta(), "ramp_s": ramp_s, "conditions_seed": seed, **extra}, s
@@ -257,6 +282,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                     help=f"blend-in time, s (default: the file's open_loop.ramp_s, else {DEFAULT_RAMP_S})")
     ap.add_argument("--servo-kp", type=float, default=None,
                     help="servo gain of the simulator, 1/s (default: the file's open_loop.servo_kp, else the simulator's)")
+    ap.add_argument("--agent-loop", choices=("server", "in-step"), default=None,
+                    help="the simulator's servo loop (default: the file's open_loop.agent_loop; files that name none "
+                         "were measured in-step; no open_loop at all: the server's)")
     ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX",
                     help="walk with this heading reflex (default: the file's heading_reflex metadata, if any)")
     ap.add_argument("--no-reflex", action="store_true", help="walk open loop even if the file has a heading reflex")
@@ -289,21 +317,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     # by default the file is played as its figures were measured (blend-in time, servo gain)
     ramp = a.ramp if a.ramp is not None else float(recorded.get("ramp_s", DEFAULT_RAMP_S))
-    kp = a.servo_kp if a.servo_kp is not None else recorded.get("servo_kp")
+    loop = loop_of(recorded)
+    if a.agent_loop is not None:
+        loop = {"agent_loop": a.agent_loop}      # another loop: the file's gain belongs to its own
+    if a.servo_kp is not None:
+        loop["servo_kp"] = a.servo_kp
+    try:
+        from sim.options import WorldOptions
+        WorldOptions(**loop)  # type: ignore[arg-type]
+    except ValueError as e:
+        print(f"walk_eval: {e}", file=sys.stderr)
+        return 2
     if a.update:
         if not a.file.endswith(".json"):
             print("walk_eval: --update needs a gait parameter JSON file", file=sys.stderr)
             return 2
         from teachers.gait import save_params
-        ol, s = measure_params(gait, meta, a.seconds, a.starts, a.seed, float(ramp), not a.no_progress, kp, reflex)
+        ol, s = measure_params(gait, meta, a.seconds, a.starts, a.seed, float(ramp), not a.no_progress, loop, reflex)
         meta = {**meta, "open_loop": ol, "falls": f"{s.falls}/{len(s.runs)}"}
         for c, r in zip(start_conditions(a.starts, a.seed), s.runs):
             print(f"{c.describe()}\n  -> {r.line()}")
         save_params(a.file, gait, meta)
         print(f"walk_eval: {a.file}: updated open_loop: " + json.dumps(ol, sort_keys=True))
         return 0
-    s = evaluate(factory, a.seconds, a.starts, a.seed, float(ramp), progress=not a.no_progress, servo_kp=kp,
+    s = evaluate(factory, a.seconds, a.starts, a.seed, float(ramp), progress=not a.no_progress, loop=loop,
                  reflex=reflex)
+    print("walk_eval: servo loop " + ", ".join(f"{k} {v}" for k, v in loop_record(loop).items()))
     if reflex is not None:
         print(f"walk_eval: heading reflex {reflex.option()} (gain, gain_i, u_max)")
     for c, r in zip(start_conditions(a.starts, a.seed), s.runs):

@@ -73,8 +73,8 @@ def test_the_reflex_keeps_the_committed_walk_on_its_line() -> None:
     tch = read_teacher(ROOT / "teachers" / "walk6.csv")
     ol = json.loads(tch.metadata["open_loop"])
     reflex = from_metadata(tch.metadata) or HeadingParams(0.5, 0.5, 0.1)
-    kp = ol.get("servo_kp")
-    w = World(WorldOptions() if kp is None else WorldOptions(servo_kp=float(kp)))
+    from teachers.walk_eval import loop_of
+    w = World(WorldOptions(**loop_of(ol)))
     fn = teacher_targets(tch, w.joint_names)
     on, off = [], []
     for c in start_conditions(4, HELD_OUT_SEED)[1:]:

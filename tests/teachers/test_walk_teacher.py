@@ -27,11 +27,12 @@ def run(mod: str, *args: str, timeout: float = 120) -> subprocess.CompletedProce
 
 
 def world_for(tch):  # noqa: ANN001, ANN201 - Teacher -> sim.world.World
-    """The simulator as the teacher's figures were measured: its servo gain (open_loop.servo_kp)."""
+    """The simulator as the teacher's figures were measured: its servo loop (open_loop: agent_loop,
+    servo_kp, servo_predict; teachers.walk_eval.loop_of)."""
     from sim.options import WorldOptions
     from sim.world import World
-    kp = json.loads(tch.metadata["open_loop"]).get("servo_kp")
-    return World(WorldOptions() if kp is None else WorldOptions(servo_kp=float(kp)))
+    from teachers.walk_eval import loop_of
+    return World(WorldOptions(**loop_of(json.loads(tch.metadata["open_loop"]))))
 
 
 
