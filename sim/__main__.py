@@ -20,7 +20,7 @@ from tqdm import tqdm
 from sim import render
 from sim._build import OdeConfigError, ode_configuration
 from sim.model import DEFAULT_MODEL, ModelError
-from sim.options import SOLVERS, WorldOptions
+from sim.options import AGENT_LOOPS, SOLVERS, WorldOptions
 from sim.record import Recorder, load_recording
 from sim.rollout import outcome
 from sim.trajectory import TrajectoryError, read_trajectory
@@ -42,6 +42,8 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--dt", type=float, default=0.02, help="physics step, s (default 0.02, the server's)")
     common.add_argument("--solver", choices=SOLVERS, default="step", help="ODE solver (default step = dWorldStep)")
     common.add_argument("--kp", type=float, default=WorldOptions.servo_kp, help="servo gain, 1/s")
+    common.add_argument("--agent-loop", choices=AGENT_LOOPS[:2], default=WorldOptions.agent_loop,
+                        help="servo loop: the server's agent loop (default: two-cycle delay, printed angles) or in-step")
     common.add_argument("--model", type=Path, default=DEFAULT_MODEL, help="robot model file")
     common.add_argument("--snapshots", type=int, default=8, help="pictures in the strip (default 8)")
     common.add_argument("--no-pictures", action="store_true", help="only print the outcome and write run.npz")
@@ -60,7 +62,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     try:
-        opts = WorldOptions(dt=a.dt, solver=a.solver, servo_kp=a.kp)
+        opts = WorldOptions(dt=a.dt, solver=a.solver, servo_kp=a.kp, agent_loop=a.agent_loop)
         world = World(opts, model=a.model)
         traj = read_trajectory(a.file, world.joint_names) if a.cmd == "replay" else None
     except (ModelError, TrajectoryError, ValueError, OdeConfigError) as e:
@@ -80,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         if a.ramp > 0:
             targets *= np.clip(times / a.ramp, 0, 1)[:, None]
     print(f"sim: {ode_configuration().split()[-1]}, {opts.solver} at {opts.dt} s, model {a.model.name}, "
+          f"{opts.agent_loop} servo loop at kp {opts.servo_kp:g}, "
           f"{a.cmd} {a.file if traj is not None else ''}".rstrip())
     wall = time.perf_counter()
     chunk = max(1, int(round(1.0 / opts.dt)))
