@@ -21,8 +21,9 @@ lj6 ankle) change sign (right negative = outward, left positive = outward):
 
     r<j>(t) = s_j * l<j>(t - T/2),   s_j = +1 for lj1, lj3, lj4, lj5;  -1 for lj2, lj6.
 
-Joint sets: `pitch6` (the paper's setup: lj3, lj4, lj5 of both legs, the default) and `leg12`
-(adds lj1, lj2, lj6). Every joint not driven holds a fixed posture (`Gait.posture`), which the
+Joint sets: `pitch6` (the paper's setup: lj3, lj4, lj5 of both legs, the default), `leg12`
+(adds lj1, lj2, lj6) and `pitch6arms` (adds the shoulder pitches aj1: arm swing; the arm pitch
+posture parameter is then unused). Every joint not driven holds a fixed posture (`Gait.posture`), which the
 teacher file carries as metadata so the controller / HIL can hold it: the arms at a shoulder
 pitch `aj1` (a search parameter, the same on both sides; 0 = stretched forward, -pi/2 = hanging
 down) with the elbows straight and the arms along the body (aj2 = aj3 = aj4 = 0), the head
@@ -47,9 +48,12 @@ from teachers.nao_joints import JOINT_NAMES, JOINTS, MAX_SPEED_RAD_S
 JOINT_SETS: dict[str, tuple[str, ...]] = {
     "pitch6": ("lj3", "lj4", "lj5"),
     "leg12": ("lj1", "lj2", "lj3", "lj4", "lj5", "lj6"),
+    # the paper's six plus the shoulder pitches: arms that swing against the legs' yaw moment
+    "pitch6arms": ("lj3", "lj4", "lj5", "aj1"),
 }
-# right = MIRROR * left, half a period later (see the module docstring)
-MIRROR: dict[str, float] = {"lj1": 1.0, "lj2": -1.0, "lj3": 1.0, "lj4": 1.0, "lj5": 1.0, "lj6": -1.0}
+# right = MIRROR * left, half a period later (see the module docstring); the shoulder pitch axes
+# are +x on both sides, like the leg pitch axes
+MIRROR: dict[str, float] = {"lj1": 1.0, "lj2": -1.0, "lj3": 1.0, "lj4": 1.0, "lj5": 1.0, "lj6": -1.0, "aj1": 1.0}
 PERIOD_RANGE_S = (0.15, 0.8)
 ARM_PITCH_RANGE = (-2.0, 0.5)   # rad, shoulder pitch posture (search bound)
 # SimSpark's motor speed limit (hingejoint.rsg, 351.77 deg/s): what the joints themselves can do.
@@ -140,10 +144,12 @@ class Gait:
         return Gait(spec, self.period, coef, self.arm_pitch, dict(self.extra_posture))
 
     def with_joint_set(self, joint_set: str) -> "Gait":
-        """Widen pitch6 to leg12 (the new joints start at 0) or narrow leg12 to pitch6."""
+        """Widen pitch6 to leg12 or pitch6arms (the new joints start still: at 0, the shoulders at
+        the arm pitch posture) or narrow them to pitch6."""
         spec = GaitSpec(joint_set, self.spec.harmonics)
         zero = (0.0,) * (1 + 2 * spec.harmonics)
-        coef = {j: tuple(self.coef.get(j, zero)) for j in spec.leg_joints}
+        still = {"aj1": (self.arm_pitch,) + zero[1:]}
+        coef = {j: tuple(self.coef.get(j, still.get(j, zero))) for j in spec.leg_joints}
         return Gait(spec, self.period, coef, self.arm_pitch, dict(self.extra_posture))
 
     # ------------------------------------------------------------------ the trajectory

@@ -5,7 +5,9 @@
         --sigma 0.3 --seconds 20 --generations 20                      # a second, longer stage
     python -m teachers.search --scheduler tcp://127.0.0.1:8786 ...     # an existing Dask cluster
 
-Every candidate gait is played open-loop (or, with --heading-reflex, with the controller's heading
+Every rollout runs in the server's agent loop (sim.options: the bridge's servo at --servo-kp, the
+two-cycle delay, printed angles; --agent-loop in-step for the old in-step servo), because a gait is
+tuned for the loop it runs in and the real server has that one. Every candidate gait is played open-loop (or, with --heading-reflex, with the controller's heading
 reflex on the hip yaw-pitch joints: teachers.heading) from several perturbed start conditions
 (teachers.walk_eval: beam heading, start phase, initial joint offset, a push), each rollout an
 independent Dask task. By default a LocalCluster of --workers processes (one thread each) is
@@ -47,7 +49,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from teachers import atomic
-from teachers.gait import (ARM_PITCH_RANGE, PERIOD_RANGE_S, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec,
+from teachers.gait import (ARM_PITCH_RANGE, JOINT_SETS, PERIOD_RANGE_S, TARGET_SPEED_LIMIT, Gait, GaitError, GaitSpec,
                            load_params, save_params, teacher_from_params)
 from teachers.heading import HeadingError, HeadingParams
 from teachers.nao_joints import JOINTS
@@ -97,6 +99,8 @@ def search_stds(spec: GaitSpec) -> np.ndarray:
             out.append(0.03)
         elif name == "aj1":
             out.append(0.3)
+        elif name.startswith("aj1."):
+            out.append(0.3)          # arm swing: light joints, large useful amplitudes
         elif name.endswith(".c"):
             out.append(0.08)
         else:
@@ -403,7 +407,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m teachers.search", description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter, epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument("--out", type=Path, default=Path("build/teachers/search"), help="output folder (default build/teachers/search)")
-    ap.add_argument("--joints", choices=("pitch6", "leg12"), default="pitch6", help="driven joints (default pitch6, the paper's)")
+    ap.add_argument("--joints", choices=tuple(JOINT_SETS), default="pitch6",
+                    help="driven joints (default pitch6, the paper's; pitch6arms adds the arm swing)")
     ap.add_argument("--harmonics", type=int, default=2, help="harmonics per joint, 1..6 (default 2)")
     ap.add_argument("--seconds", type=float, default=10.0, help="rollout length, s (default 10)")
     ap.add_argument("--starts", type=int, default=3, help="start conditions per candidate (default 3)")

@@ -14,7 +14,10 @@ seeded generator (condition 0 is the nominal start):
   +-0.03 rad before the gait blends in from that pose;
 - a push on the torso (5-8 N for 0.1 s, any horizontal direction, between 1 and 3 s).
 
-The gait blends in from the start pose over `ramp_s` (smoothstep), then plays as it is; with a
+The walk runs in the simulator's servo loop the file was measured in (`loop_of`: its open_loop
+metadata names agent_loop, servo_kp, servo_predict; by default the server's agent loop, in which a
+target shows two cycles later, as on rcssserver3d). The gait blends in from the start pose over
+`ramp_s` (smoothstep), then plays as it is; with a
 heading reflex (teachers.heading: the controller's one piece of feedback, the IMU yaw rate onto
 the hip yaw-pitch joints) the walk is stepped tick by tick as the firmware does it. All figures are
 in the frame of the robot's start pose (forward distance, lateral to the left, heading change
