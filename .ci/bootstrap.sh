@@ -11,7 +11,9 @@ APT_PACKAGES=(
   libode-dev            # the simulator's physics engine (double precision, 0.16.2 on bookworm)
   libeigen3-dev         # the double-precision reference model in tests/
   valgrind              # deterministic instruction counts in make bench
-  clang                 # libFuzzer for the frame decoder
+  clang libclang-rt-dev # libFuzzer + ASan/UBSan for tests/fuzz: the runtime (libclang-rt-14-dev on
+                        # bookworm, named without the version like clang) is only recommended by
+                        # clang's packages, and without it -fsanitize=fuzzer does not link
   gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm   # Cortex-M targets under QEMU
   qemu-system-x86 linux-image-amd64 busybox-static            # a guest kernel with vcan for SocketCAN tests
 )
@@ -39,6 +41,13 @@ if [[ ! -x .venv/bin/python || ! -f $stamp || $(cat "$stamp") != "$want" ]]; the
   # the stamp is written last, so an interrupted install is redone from scratch next time
   rm -rf .venv
   "$PY" -m venv .venv
-  .venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
+  log=build/bootstrap-pip.log
+  mkdir -p build
+  if ! .venv/bin/pip install -q --disable-pip-version-check --retries 2 --timeout 20 -r requirements.txt >"$log" 2>&1; then
+    tail -n 3 "$log" >&2
+    echo "bootstrap: pip could not install requirements.txt (whole output: $log); it needs PyPI once:" \
+         "run 'make setup' where the network is reachable, then 'make test' also runs offline" >&2
+    exit 1
+  fi
   echo "$want" > "$stamp"
 fi

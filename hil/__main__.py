@@ -9,9 +9,12 @@ candump -L log stamped with simulated time (so two runs give the same log), and 
   python -m hil run --scenario play --seconds 10      # the example gait, played through the controller
   python -m hil run --scenario learn --seconds 100    # stream it, learn it, store, free-run
   python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 20   # walk from stored parameters
+  python -m hil run --scenario free --nv-dir out/hil/learn/nv --seconds 14 --command 300:stop   # and stop
   python -m hil run --sim simspark --scenario play   # the same against a running rcssserver3d (pose estimated)
 
-Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input.
+Exit status: 0 done, 1 the run failed (controller lost, simulation error), 2 bad usage or input,
+130 / 143 / 129 interrupted by SIGINT / SIGTERM / SIGHUP (the outputs are complete: firmware.log
+with its summary, bus.log.failed, summary.json; the same codes from `hil demo` and `hil acceptance`).
 """
 from __future__ import annotations
 
@@ -22,9 +25,31 @@ from pathlib import Path
 
 import can
 
+from hil import signals
 from hil.firmware import FW_BIN, FirmwareError
 from hil.run import RunConfig, run_hil
 from hil.scenario import SCENARIOS
+from hil.server_opts import add_server_arguments, enter_server_namespace, run_fields
+
+
+def _commands(specs: list[str]) -> dict[int, list[tuple[int, int]]]:
+    """--command TICK:NAME[:ARG] -> tick -> [(command, arg)]; ValueError (one line) when malformed."""
+    from sim.bus.protocol import Protocol
+    proto = Protocol()
+    out: dict[int, list[tuple[int, int]]] = {}
+    for spec in specs:
+        parts = spec.split(":")
+        if len(parts) not in (2, 3) or not parts[0].isdigit() or int(parts[0]) < 1:
+            raise ValueError(f"--command {spec!r}: expected TICK:NAME[:ARG] with TICK >= 1")
+        arg = parts[2] if len(parts) == 3 else "0"
+        if not arg.isdigit() or int(arg) > 255:
+            raise ValueError(f"--command {spec!r}: ARG must be 0..255")
+        try:
+            code = proto.command_code(parts[1])
+        except ValueError as e:
+            raise ValueError(f"--command {spec!r}: {e}") from None
+        out.setdefault(int(parts[0]), []).append((code, int(arg)))
+    return out
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -63,6 +88,10 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--realtime", action="store_true",
                    help="real time instead of lockstep: cpgwalk-fw produces SYNC on its own 20 ms clock and the "
                         "simulated drives answer each SYNC (not repeatable run to run)")
+    r.add_argument("--canopen-boot", choices=("full", "enable", "none"), default="full",
+                   help="the controller's CANopen start-up of the drives (cpgwalk-fw --canopen-boot; the simulated "
+                        "drives power up to match): full = configure and enable them (default), enable = they kept "
+                        "their configuration, none = already enabled")
     r.add_argument("--external-controller", action="store_true",
                    help="do not start cpgwalk-fw: talk to a controller already on the bus (started by hand, "
                         "or a board on a real CAN bus); it must run --lockstep unless --realtime")
@@ -77,10 +106,19 @@ def _parser() -> argparse.ArgumentParser:
                    help="--sim simspark: the server's timing (default auto: probed after start-up)")
     r.add_argument("--server-timeout", type=float, default=2.0,
                    help="--sim simspark: no message from the server for this long ends the run, s (default 2)")
+    add_server_arguments(r)
+    r.add_argument("--blend", type=float, default=None, metavar="S",
+                   help="play/learn: settle standing and blend into the teacher over S s (default: the teacher's "
+                        "ramp with --sim simspark, where its first posture can tip the robot over; 0 with ode: "
+                        "settle in the teacher's first posture)")
     r.add_argument("--kill-firmware-at-tick", type=int, metavar="K",
                    help="fault injection: signal the firmware process just before tick K")
     r.add_argument("--kill-signal", choices=("KILL", "STOP"), default="KILL",
                    help="with --kill-firmware-at-tick: KILL (the process dies) or STOP (alive but silent)")
+    r.add_argument("--command", action="append", default=[], metavar="TICK:NAME[:ARG]",
+                   help="send CTRL_CMD NAME (learn, stop, free_run, store, load, resume, hold) with ARG "
+                        "(default 0) just before SYNC TICK, as an operator or a forged frame would (lockstep; "
+                        "repeatable; the controller checks it against its state: firmware/app/README.md)")
     from hil import demo   # learn over the HIL, hand over, walk 25 m on the CPG (hil/demo.py)
     d = sub.add_parser("demo", help="learn a teacher over the HIL, hand over to the CPG, walk 25 m",
                        description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -93,6 +131,21 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
+    try:
+        enter_server_namespace(a, argv)
+    except RuntimeError as e:
+        print(f"hil{'' if a.cmd == 'run' else ' ' + a.cmd}: error: {e}", file=sys.stderr)
+        return 2
+    with signals.handled():
+        try:
+            return _main(a)
+        except KeyboardInterrupt as e:   # between runs (the runs themselves return interrupted)
+            signum = signals.signum_of(e)
+            print(f"hil: interrupted by {signals.signal_name(signum)}", file=sys.stderr)
+            return signals.exit_status(signum)
+
+
+def _main(a: argparse.Namespace) -> int:
     if a.cmd in ("demo", "acceptance"):
         from hil import demo
         return demo.main(a, acceptance=a.cmd == "acceptance")
@@ -106,16 +159,30 @@ def main(argv: list[str] | None = None) -> int:
         if not getattr(a, name) > 0:
             print(f"hil: error: --{name.replace('_', '-')} must be > 0", file=sys.stderr)
             return 2
+    try:
+        commands = _commands(a.command)
+    except ValueError as e:
+        print(f"hil: error: {e}", file=sys.stderr)
+        return 2
+    if commands and a.realtime:
+        print("hil: error: --command needs lockstep (the commands go out before a given SYNC)", file=sys.stderr)
+        return 2
+    extra = None
+    if commands:
+        from sim.bus.protocol import Protocol
+        proto = Protocol()
+
+        def extra(k: int, echo: int, t: float) -> list:
+            return [proto.encode("CTRL_CMD", {"command": c, "arg": g, "counter": echo}) for c, g in commands.get(k, [])]
     cfg = RunConfig(scenario=a.scenario, seconds=a.seconds, bus=a.bus, port=a.port, group=a.group,
                     teacher=a.teacher, out=a.out or Path("out/hil") / a.scenario, nv_dir=a.nv_dir,
                     store_slot=None if a.store < 0 else a.store, load_slot=a.load, settle_s=a.settle,
                     retry_s=a.retry, peer_timeout_s=a.peer_timeout, connect_timeout_s=a.connect_timeout,
                     fw_binary=a.firmware, fw_args=tuple(a.fw_arg), pictures=not a.no_pictures, gif=a.gif,
                     kill_firmware_at=a.kill_firmware_at_tick, realtime=a.realtime,
-                    external_controller=a.external_controller,
+                    external_controller=a.external_controller, canopen_boot=a.canopen_boot,
                     kill_signal=int(getattr(signal, f"SIG{a.kill_signal}")),
-                    sim=a.sim, server_host=a.host, server_port=a.server_port, server_mode=a.server_mode,
-                    server_timeout_s=a.server_timeout)
+                    server_mode=a.server_mode, blend_in_s=a.blend, extra=extra, **run_fields(a))
     try:
         res = run_hil(cfg)
     except FirmwareError as e:
@@ -131,7 +198,11 @@ def main(argv: list[str] | None = None) -> int:
         print(line)
     if not res.ok:
         print(f"hil: error: {res.error}", file=sys.stderr)
-        return 130 if res.error == "interrupted" else 1
+        return signals.exit_status(res.interrupted) if res.interrupted is not None else 1
+    late = signals.pending()
+    if late is not None:   # it came while the outputs were written: they are complete
+        print(f"hil: interrupted by {signals.signal_name(late)} after the run had completed", file=sys.stderr)
+        return signals.exit_status(late)
     return 0
 
 

@@ -2,7 +2,12 @@
 
 `run_hil(RunConfig(...))` returns a `RunResult`; `python -m hil run` is its command line. Every exit
 path ends the firmware process by its PID and closes the bus; the bus log is renamed into place
-only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`).
+only after a complete run (a failed run leaves `bus.log.failed`, never a partial `bus.log`). The
+earlier run's outputs in the same folder are first moved into `<out>/previous/` (hil/outputs.py),
+so a folder never mixes two runs. SIGINT, SIGTERM and SIGHUP (under hil.signals.handled(), as the
+command line runs it) end the tick loop at the next tick boundary: the firmware is stopped (its
+summary kept), the log kept as `bus.log.failed`, summary.json written, `RunResult.interrupted`
+says which signal.
 """
 from __future__ import annotations
 
@@ -16,6 +21,7 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
+from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
 from hil.report import pictures, summary_lines
@@ -31,6 +37,10 @@ DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmwa
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
 # teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
 DEFAULT_TEACHER = REPO_ROOT / "sim" / "examples" / "example_walk6.csv"
+# what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
+# learned parameters from run to run, as a controller's flash would)
+RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
+               "strip.png", "path.png", "status.png", "run.gif")
 
 
 @dataclasses.dataclass
@@ -71,11 +81,21 @@ class RunConfig:
     world_options: Optional[Any] = None       # sim.options.WorldOptions for --sim ode (default: the server's)
     # which simulator the drives act on: "ode" (ours, ground truth) or "simspark" (a running
     # rcssserver3d through sim.simspark.server_world; pose estimated; its cycle paces the lockstep)
+    # the controller's CANopen start-up of the drives (cpgwalk-fw --canopen-boot): full (NMT reset,
+    # SDO configuration, CiA 402 enable), enable (drives that stored their configuration), none
+    # (drives already enabled). The simulated drives power up accordingly.
+    canopen_boot: str = "full"
     sim: str = "ode"
     server_host: str = "127.0.0.1"
     server_port: int = 3100
     server_mode: str = "auto"                 # auto (probe), sync, realtime
     server_timeout_s: float = 2.0             # no message from the server for this long ends the run
+    server_monitor_port: Optional[int] = None  # the server's monitor port: ground truth, PlayOn, placement (None: estimate only)
+    server_start: Optional[tuple[float, float, float]] = None   # field x, y, heading deg (default: the lane start)
+    server_launch: bool = False               # start an installed rcssserver3d for this run (sim.simspark.server)
+    server_play_mode: str = "PlayOn"          # set over the monitor at the start (BeforeKickOff: the referee moves players)
+    blend_in_s: Optional[float] = None        # play/learn: settle standing, blend into the teacher over this
+    #                                           (None: the teacher's ramp on the server, 0 = settle in its first posture on ode)
 
 
 @dataclasses.dataclass
@@ -87,14 +107,16 @@ class RunResult:
     log_path: Optional[Path]
     firmware_pid: Optional[int] = None
     trace: list = dataclasses.field(default_factory=list)   # per tick: t, mode, omega, K, error, targets, teacher
+    interrupted: Optional[int] = None   # the signal that ended the run (hil/signals.py), if one did
 
 
 def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
     from teachers.playback import LoopedTeacher
     path = cfg.teacher if cfg.teacher is not None else (DEFAULT_TEACHER if DEFAULT_TEACHER.exists() else None)
     if path is not None:
-        from teachers.teacher_file import read_teacher
+        from teachers.teacher_file import check_ticks, read_teacher
         tch = read_teacher(path)
+        check_ticks(tch, cfg.tick_s)   # the controller sees the teacher once per tick
         src = str(path)
     else:
         from teachers.make_synthetic import make_teacher
@@ -105,8 +127,12 @@ def _teacher(cfg: RunConfig) -> tuple[TeacherSource, str]:
 
 def _atomic_json(path: Path, data: Any) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
+    try:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 SIMS = ("ode", "simspark")
@@ -115,19 +141,67 @@ SIMS = ("ode", "simspark")
 def _server_world(cfg: RunConfig) -> Any:
     """The running rcssserver3d's NAO with the World API the run uses (sim/simspark/server_world.py).
     Nothing connects before its reset(). Lockstep only: the server's cycle paces the ticks (sync mode:
-    the server waits for our answer; real time: every 20 ms, and SYNC follows the server's cycle)."""
+    the server waits for our answer; real time: every 20 ms, and SYNC follows the server's cycle).
+    With a monitor port the server's own ground truth measures the run and places the robot."""
     from sim.simspark.device import SimSparkDevice
+    from sim.simspark.monitor import MonitorClient
     from sim.simspark.server_world import SimSparkWorld
     if cfg.realtime:
         raise ValueError("--realtime cannot drive the server: its own cycle paces the bus (the bridge sends "
                          "SYNC once per server cycle); run without --realtime")
     if abs(cfg.tick_s - 0.02) > 1e-9:
         raise ValueError(f"the server's cycle is 20 ms; the tick must be 0.02 s, got {cfg.tick_s}")
+    mon = (MonitorClient(cfg.server_host, cfg.server_monitor_port, timeout=cfg.server_timeout_s)
+           if cfg.server_monitor_port is not None else None)
+    fxy = None if cfg.server_start is None else (cfg.server_start[0], cfg.server_start[1])
     return SimSparkWorld(SimSparkDevice(cfg.server_host, cfg.server_port, mode=cfg.server_mode,
-                                        timeout=cfg.server_timeout_s))
+                                        timeout=cfg.server_timeout_s), monitor=mon, field_xy=fxy,
+                         play_mode=cfg.server_play_mode)
+
+
+class _BlendedTeacher:
+    """The teacher blended in from standing: (1 - a) stand + a teacher(t), a = smoothstep(t / ramp_s)."""
+
+    def __init__(self, src: TeacherSource, stand: dict[str, float], ramp_s: float) -> None:
+        self.src, self.joints, self.ramp_s = src, src.joints, ramp_s
+        self.looped = src.looped
+        self.stand = {j: float(stand.get(j, 0.0)) for j in src.joints}
+
+    def at(self, t: float) -> dict[str, float]:
+        x = min(max(t / self.ramp_s, 0.0), 1.0)
+        a = x * x * (3.0 - 2.0 * x)
+        q = self.src.at(t)
+        return {j: (1.0 - a) * self.stand[j] + a * v for j, v in q.items()}
+
+
+def _blend_s(cfg: RunConfig, teacher: Optional[TeacherSource]) -> float:
+    if cfg.scenario not in ("play", "learn") or teacher is None or cfg.start_posture is not None:
+        return 0.0
+    if cfg.blend_in_s is not None:
+        return max(0.0, cfg.blend_in_s)
+    if cfg.sim != "simspark":
+        return 0.0
+    import json
+    try:   # the ramp the teacher was evaluated with (its open_loop / search metadata), else 1 s
+        meta = teacher.looped.teacher.metadata      # type: ignore[attr-defined]
+        for key in ("open_loop", "search"):
+            v = json.loads(meta.get(key, "{}") or "{}").get("ramp_s")
+            if v:
+                return float(v)
+    except (AttributeError, ValueError):
+        pass
+    return 1.0
 
 
 def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = None) -> RunResult:
+    """One run. A signal (under hil.signals.handled()) ends its tick loop at the next tick boundary,
+    so the bus log holds whole ticks and agrees with the counters; the set-up, the clean-up and the
+    outputs run to their end. (Without handled(), SIGINT is Python's KeyboardInterrupt, anywhere.)"""
+    with signals.deferred():
+        return _run(cfg, on_tick)
+
+
+def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
     from sim.record import Recorder
     from sim.rollout import outcome
     from sim.world import SimulationError, World
@@ -145,23 +219,47 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
     out = cfg.out
     out.mkdir(parents=True, exist_ok=True)
+    set_aside = outputs.set_aside(out, RUN_OUTPUTS)   # the earlier run's outputs -> out/previous/
     nv_dir = cfg.nv_dir or (out / "nv")
     nv_dir.mkdir(parents=True, exist_ok=True)
+    blend = _blend_s(cfg, teacher)
+    stand: dict[str, float] = {}
+    if blend > 0 and teacher is not None:
+        # settle standing (the teacher's constant columns held, every other joint 0) and blend into
+        # the gait: a gait's first posture need not stand (walk6's tipped the robot back 20 deg on the server)
+        col = teacher.looped.at(np.arange(0.0, float(teacher.looped.teacher.period), cfg.tick_s))  # type: ignore[attr-defined]
+        stand = {j: float(col[0, i]) for i, j in enumerate(teacher.joints) if float(np.ptp(col[:, i])) < 1e-9}
+        teacher = TeacherSource(teacher.looped, teacher.joints)
+        teacher = _BlendedTeacher(teacher, stand, blend)  # type: ignore[assignment]
     scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
                     store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
                     store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
                     tick_s=cfg.tick_s)
 
-    world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
-    proto.check_joint_order(world.joint_names)
-    posture = np.zeros(world.n_joints)
-    if cfg.start_posture is not None:
-        for j, v in cfg.start_posture.items():
-            posture[world.model.joint_index(j)] = v
-    elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
-        for j, v in scen.teacher.at(0.0).items():
-            posture[world.model.joint_index(j)] = v
-    world.reset(heading_deg=cfg.heading_deg, settle_s=cfg.settle_s, targets=posture)
+    launched = None
+    if cfg.sim == "simspark" and cfg.server_launch:
+        from sim.simspark.server import RcssServer, find_install
+        launched = RcssServer(find_install(), agent_port=cfg.server_port,
+                              monitor_port=cfg.server_monitor_port or 3200).start()
+    try:
+        world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
+        proto.check_joint_order(world.joint_names)
+        posture = np.zeros(world.n_joints)
+        if cfg.start_posture is not None:
+            for j, v in cfg.start_posture.items():
+                posture[world.model.joint_index(j)] = v
+        elif blend > 0:                   # settle standing; the teacher blends in from there
+            for j, v in stand.items():
+                posture[world.model.joint_index(j)] = v
+        elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
+            for j, v in scen.teacher.at(0.0).items():
+                posture[world.model.joint_index(j)] = v
+        heading = cfg.server_start[2] if (cfg.sim == "simspark" and cfg.server_start is not None) else cfg.heading_deg
+        world.reset(heading_deg=heading, settle_s=cfg.settle_s, targets=posture)
+    except BaseException:
+        if launched is not None:
+            launched.close()
+        raise
     rec = Recorder()
     world.record(rec)
 
@@ -178,6 +276,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             fw_args += ["--rhythm", "rlj3"]
     if cfg.scenario == "free" and cfg.fw_load is not False:
         fw_args += ["--load", str(cfg.load_slot)]
+    fw_args += ["--canopen-boot", cfg.canopen_boot]
     fw_args += list(cfg.fw_args)
 
     log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
@@ -193,8 +292,12 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     drv: Any = None
     t_run: Optional[float] = None
     stopped_early = False
+    interrupted: Optional[int] = None
     try:
-        nodes = BusNodes(proto, tick_s=cfg.tick_s)
+        if cfg.canopen_boot not in ("full", "enable", "none"):
+            raise ValueError(f"canopen_boot must be full, enable or none, got {cfg.canopen_boot!r}")
+        nodes = BusNodes(proto, tick_s=cfg.tick_s, preconfigured=cfg.canopen_boot == "none",
+                         stored_csp=cfg.canopen_boot == "enable")
         cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
         from tqdm import tqdm
         bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
@@ -227,6 +330,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
                 def rt_tick(info: dict) -> None:
                     nonlocal t_fault
+                    signals.check()   # a signal ends the run here, between two whole ticks
                     st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
                     a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
                     sp = nodes.setpoints
@@ -242,11 +346,13 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
                 plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
                 ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
                                       peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                      peer_alive=fw.alive_problem if fw is not None else None)
+                                      peer_alive=fw.alive_problem if fw is not None else None,
+                                      canopen_boot=cfg.canopen_boot != "none")
                 drv = ldrv
                 ldrv.connect()
                 t_run = time.perf_counter()
                 for k in range(1, n_ticks + 1):
+                    signals.check()   # a signal ends the run here, between two whole ticks
                     if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
                         os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
                         t_fault = time.perf_counter()
@@ -270,8 +376,12 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             detect_ms = (time.perf_counter() - t_fault) * 1000.0
     except SimulationError as exc:
         error = f"simulation failed: {exc}"
-    except KeyboardInterrupt:
-        error = "interrupted"
+    except KeyboardInterrupt as exc:   # Ctrl-C, or SIGTERM / SIGHUP under hil.signals.handled()
+        interrupted = signals.signum_of(exc)
+        error = f"interrupted by {signals.signal_name(interrupted)}"
+    except BaseException:
+        log.abort()   # an unexpected error: no temporary log stays behind
+        raise
     finally:
         fw_rc = None
         if fw is not None:
@@ -282,6 +392,13 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         world.record(None)
         if cfg.sim != "ode":
             world.close()
+        if launched is not None:
+            launched.close()
+    if error is not None and interrupted is None and signals.pending() is not None:
+        # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
+        # seen to go before the signal was raised here: the run was interrupted all the same
+        interrupted = signals.pending()
+        error = f"interrupted by {signals.signal_name(interrupted)} ({error})"
     log_path = log.commit() if error is None else log.abort()
     wall = time.perf_counter() - wall0
 
@@ -291,6 +408,8 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
         st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
     summary: dict[str, Any] = {
         "scenario": cfg.scenario, "timing": "realtime" if cfg.realtime else "lockstep", "bus": choice.label, "bus_choice": choice.why, "ok": error is None, "error": error,
+        "interrupted_by": signals.signal_name(interrupted) if interrupted is not None else None,
+        "previous_run_moved_to": f"{outputs.PREVIOUS}/ ({', '.join(set_aside)})" if set_aside else None,
         "teacher": teacher_src, "cpg_joints": list(joints), "firmware_args": fw_args, "firmware_status": fw_rc,
         "ticks": st.ticks if st else 0, "ticks_asked": n_ticks, "stopped_early": stopped_early, "sim_seconds": round(world.time, 6), "wall_seconds": round(wall, 3),
         "ticks_per_wall_s": (st.ticks / wall_run) if st and wall_run > 0 else None,
@@ -308,10 +427,14 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
             "rtt_p50_us": st.rtt_percentile_us(50), "rtt_p99_us": st.rtt_percentile_us(99),
             "rtt_max_us": (max(st.rtt_s) * 1e6) if st.rtt_s else None,
             "ctrl_diag": drv.last_diag if drv else None, "ctrl_status": drv.last_status if drv else None,
+            "ctrl_cmd_diag": getattr(drv, "last_cmd_diag", None) if drv else None,
         })
     sim_s = max(world.time, cfg.tick_s)
     summary["bus_load_pct_measured"] = round(log.load_pct(sim_s), 3)
     summary["bus_overrun_cycles"] = log.overrun_cycles
+    summary["canopen_boot"] = cfg.canopen_boot
+    summary["boot_frames"] = log.boot_frames
+    summary["boot_wire_ms"] = round(log.boot_wire_s * 1000.0, 3)
     try:
         from firmware.proto.busload import bus_load_pct
         banks = len({proto.teach_bank_of[j] for j in joints}) if scen.teacher is not None else 0
@@ -343,4 +466,4 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)

@@ -1,6 +1,6 @@
 """World options. The defaults are the RoboCup 3D server's (rcssserver3d 0.7.3 / SimSpark 0.3.2),
-as written down in the reference's physics.json, including its agent loop; every departure is an
-explicit option."""
+as written down in sim/reference/physics.json, including its agent loop (timing.cycle_order);
+every departure is an explicit option."""
 from __future__ import annotations
 
 import math
@@ -72,6 +72,9 @@ class WorldOptions:
             raise bad("agent_loop", f"must be one of {', '.join(AGENT_LOOPS)}")
         if self.agent_loop == "server" and self.servo_kp * self.dt >= 1.0:
             raise bad("servo_kp", f"times dt must be < 1 in the server loop (the agent servo's bound), dt = {self.dt}")
+        if not self.servo_kp * self.dt < 2.0:
+            # q += kp dt (target - q) per step: overshoots for kp dt > 1, diverges for kp dt >= 2
+            raise bad("servo_kp", f"kp dt must be < 2 (the P servo diverges), i.e. < {2.0 / self.dt:g} 1/s at dt {self.dt:g} s")
         if self.solver not in SOLVERS:
             raise bad("solver", f"must be one of {', '.join(SOLVERS)}")
         if not 1 <= self.max_contacts <= 4:

@@ -9,6 +9,7 @@
 #define EMA_SHIFT 8u          /* teacher statistics: EMA over 256 ticks */
 #define BLEND_TICKS_SHIFT 6u  /* teacher -> readout output blend over 64 ticks */
 #define PROBE_SKIP 3u         /* probe crossings ignored while it settles on its limit cycle */
+#define PROBE_CYCLES 2u       /* probe periods measured (an unforced oscillator repeats to ~1e-6) */
 #define F_LIMIT_Q27 ((int32_t)4 << FIX_FRAC)
 #define SETTLE_ABSORB 4       /* final settle: LMS time constants at full rate ... */
 #define LMS_FINE_SHIFT 2u     /* ... then the rate / 4 ... */
@@ -44,11 +45,19 @@ int cpg_default_config(cpg_config_t *cfg, cpg_layout_t layout, unsigned n_joints
     cfg->beta_q27 = Q27(5, 2);
     cfg->w_q27 = Q27(5, 2);
     cfg->u0_q27 = Q27(5, 1);
-    cfg->k0_q27 = Q27(3, 10);
+    cfg->k0_q27 = Q27(3, 10); /* two-layer: seeded from the teacher's period, a strong K only hurts */
     cfg->k_min_q27 = Q27(3, 160);
     cfg->stationary_q27 = Q27(2, 1000);
     cfg->mu_q27 = Q27(1, 5);
     cfg->lock_err_q27 = Q27(5, 100);
+    if (layout == CPG_LAYOUT_PER_JOINT) {
+        cfg->k0_q27 = Q27(9, 10); /* the paper's K0 */
+        /* no halving before the snap: the snap and trim remove the rule's bias at any K, and
+         * every halving waits lock_cycles more cycles (10 s at 2 rad/s) */
+        cfg->k_min_q27 = cfg->k0_q27;
+        cfg->lock_cycles = 3u;
+        cfg->measure_cycles = 4u;
+    }
     for (j = 0u; j < (unsigned)CPG_MAX_JOINTS; j++) {
         cfg->lim_lo_q27[j] = -HALF_PI_Q27;
         cfg->lim_hi_q27[j] = HALF_PI_Q27;
@@ -123,6 +132,14 @@ static void reset_learning(cpg_t *c)
         c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT;
         c->f_prev_q27[j] = 0;
         c->f_cur_q27[j] = 0;
+        c->pj_per_sum[j] = 0;
+        c->pj_h_sum[j] = 0;
+        c->pj_per_e_q16[j] = 0;
+        c->pj_n[j] = 0u;
+        c->pj_tn[j] = 0u;
+        c->pj_tsum[j] = 0u;
+        c->pj_tarm[j] = 0u;
+        c->pj_round[j] = 0u;
         cpg_pattern_init(&c->pattern[j], 0);
         c->mean_q27[j] = 0;
         c->mad_q27[j] = 0;
@@ -268,9 +285,7 @@ static void start_probe(cpg_t *c)
 {
     c->probe = c->osc[0];
     cpg_osc_cross_init(&c->probe_cross, cpg_osc_output(&c->probe));
-    c->meas_gen = 0;
     c->meas_probe = 0;
-    c->meas_gen_n = 0u;
     c->meas_probe_n = 0u;
 }
 
@@ -298,14 +313,16 @@ static void start_trim(cpg_t *c)
 
 #define INV_TWO_PI_Q27 21361415 /* 1 / (2 pi) */
 #define TRIM_MIN_TICKS 256u
+/* One round: the snap leaves <= 1.3e-4, so over a half (>= 256 ticks, >= measure_cycles / 2
+ * cycles) the phase runs < 0.01 rad, inside the lag estimate's linear range (a short coarse
+ * round came first while the snap left 7.5e-4) */
+#define TRIM_ROUNDS 1u
 static void trim_cycle(cpg_t *c)
 {
     fix_ctx_t *fx = &c->fx;
     c->trim_cycle++;
     if (c->trim_half == 0u) {
-        /* round 0 is short (coarse, it keeps the phase from running far), round 1 long */
-        if (c->trim_cycle >= (c->cfg.measure_cycles + 1u) / 2u
-            && (c->trim_round == 0u || c->trim_ticks >= TRIM_MIN_TICKS)) {
+        if (c->trim_cycle >= (c->cfg.measure_cycles + 1u) / 2u && c->trim_ticks >= TRIM_MIN_TICKS) {
             c->trim_lag_a_q27 = sratio64(fx, c->trim_num, c->trim_den);
             c->trim_span = c->trim_cycle;
             c->trim_half = 1u;
@@ -323,7 +340,7 @@ static void trim_cycle(cpg_t *c)
         const int32_t rel = fix_clamp(fix_mul(fx, drift, INV_TWO_PI_Q27), -(FIX_ONE >> 6), FIX_ONE >> 6);
         c->osc[0].h_q27 = fix_mac(fx, c->osc[0].h_q27, c->osc[0].h_q27, rel);
         c->trim_round++;
-        if (c->trim_round >= 2u) {
+        if (c->trim_round >= TRIM_ROUNDS) {
             c->trimmed = 1u;
             c->stage = (uint8_t)CPG_STAGE_RELEASED;
             c->stage_cycles = 0u;
@@ -353,8 +370,17 @@ static void two_layer_cycle(cpg_t *c)
                        && (d < 0 ? -d : d) * FIX_ONE <= (int64_t)c->cfg.stationary_q27 * c->h_avg_q27;
             }
             const int err_low = (int64_t)c->err_q27 < (int64_t)6 * c->cfg.lock_err_q27;
-            c->ok_cycles = (uint16_t)(stat && (c->err_q27 < c->cfg.lock_err_q27 || (c->err_flat && err_low))
-                                          ? c->ok_cycles + 1u : 0u);
+            if (stat && (c->err_q27 < c->cfg.lock_err_q27 || (c->err_flat && err_low))) {
+                /* the lock window's periods: entrained and adapting, their mean is the
+                 * teacher's period (the snap's target) */
+                c->ok_cycles++;
+                c->meas_gen += x->period_q16;
+                c->meas_gen_n++;
+            } else {
+                c->ok_cycles = 0u;
+                c->meas_gen = 0;
+                c->meas_gen_n = 0u;
+            }
             c->win_cycles++;
             c->win_stat = (uint16_t)(c->win_stat + (stat ? 1u : 0u));
             if (c->win_cycles >= 2u * c->cfg.lock_cycles) {
@@ -379,16 +405,13 @@ static void two_layer_cycle(cpg_t *c)
         }
         break;
     case CPG_STAGE_SNAP:
-        if (x->period_q16 > 0 && c->meas_gen_n < c->cfg.measure_cycles) {
-            c->meas_gen += x->period_q16;
-            c->meas_gen_n++;
-        }
-        if (c->meas_gen_n >= c->cfg.measure_cycles && c->meas_probe_n >= c->cfg.measure_cycles) {
-            /* natural period N_p at h, entrained N_g: N h is nearly constant in h, so
-             * h <- h N_p / N_g puts the natural period on the entrained one (second round
-             * removes the remaining curvature) */
+        if (c->meas_probe_n >= PROBE_CYCLES) {
+            /* natural period N_p at h, entrained N_g (the lock window's): N h is nearly
+             * constant in h, so h <- h N_p / N_g puts the natural period on the entrained one
+             * (second round removes the remaining curvature) */
             /* bounded to +-1/16: the adaptation left tau1 within a few per cent */
-            const int32_t ratio = fix_clamp(fix_ratio_u64(&c->fx, (uint64_t)c->meas_probe, (uint64_t)c->meas_gen),
+            const int32_t ratio = fix_clamp(fix_ratio_u64(&c->fx, (uint64_t)c->meas_probe * c->meas_gen_n,
+                                                          (uint64_t)c->meas_gen * c->meas_probe_n),
                                             FIX_ONE - (FIX_ONE >> 4), FIX_ONE + (FIX_ONE >> 4));
             c->osc[0].h_q27 = fix_mul(&c->fx, c->osc[0].h_q27, ratio);
             c->snap_round++;
@@ -437,26 +460,106 @@ static void two_layer_cycle(cpg_t *c)
 
 /* ---------------------------------------------------------------- per-joint cycle logic */
 
+/* The per-joint schedule (cpg.h; the measurements behind it: firmware/core/README.md) */
+#define PJ_FAR 3u         /* teacher crossings in one cycle meaning "far below the teacher" */
+#define PJ_BOOST_SHIFT 2u /* while far, K doubles up to k0 * 2^2 (and at most 4) */
+#define PJ_FREE_SKIP 2u   /* free cycles ignored after F = 0: the limit cycle settles to ~1e-6 */
+#define PJ_FREE_CYCLES 2u /* free periods measured per trim round (a free oscillator repeats) */
+#define PJ_TRIM_ROUNDS 2u /* the second round removes the curvature of N(h) h = const */
+
+static void pj_measure_reset(cpg_t *c, unsigned j)
+{
+    c->pj_per_sum[j] = 0;
+    c->pj_h_sum[j] = 0;
+    c->pj_n[j] = 0u;
+    c->pj_tsum[j] = 0u;
+    c->still[j] = 0u;
+}
+
+/* K doubled, up to k0 * 2^PJ_BOOST_SHIFT (at most 4): far from the teacher the adaptation's pull
+ * is second order in K, and a weakly forced oscillator stays in a p:q resonance for good */
+static void pj_boost(cpg_t *c, unsigned j)
+{
+    const int64_t cap64 = (int64_t)c->cfg.k0_q27 << PJ_BOOST_SHIFT;
+    const int32_t cap = cap64 > 4 * (int64_t)FIX_ONE ? 4 * FIX_ONE : (int32_t)cap64;
+    c->k_q27[j] = c->k_q27[j] > cap / 2 ? cap : c->k_q27[j] * 2;
+}
+
 static void per_joint_cycle(cpg_t *c, unsigned j)
 {
+    fix_ctx_t *fx = &c->fx;
     const cpg_osc_cross_t *x = &c->cross[j];
+    const unsigned m = c->pj_tn[j]; /* the teacher's upward crossings during this cycle */
+    c->pj_tn[j] = 0u;
     switch ((cpg_stage_t)c->jstage[j]) {
     case CPG_STAGE_ADAPT:
+        if (m >= PJ_FAR) {
+            pj_boost(c, j);
+            c->still[j] = 0u;
+            break;
+        }
+        /* the paper's K schedule with a trigger that fires: halve K each time the cycle mean of
+         * tau1 has been stationary for lock_cycles cycles, down to k_min; then snap */
         c->still[j] = (uint16_t)(stationary(c, j) ? c->still[j] + 1u : 0u);
         if (c->still[j] >= c->cfg.lock_cycles) {
             c->still[j] = 0u;
-            c->k_q27[j] >>= 1;
-            if (c->k_q27[j] < c->cfg.k_min_q27) {
-                c->osc[j].h_q27 = x->h_mean_q27; /* freeze tau1 at its cycle mean */
-                c->jstage[j] = (uint8_t)CPG_STAGE_ANNEAL;
+            if ((c->k_q27[j] >> 1) >= c->cfg.k_min_q27) {
+                c->k_q27[j] >>= 1;
+            } else {
+                c->jstage[j] = (uint8_t)CPG_STAGE_SNAP;
+                pj_measure_reset(c, j);
             }
         }
         break;
-    case CPG_STAGE_ANNEAL:
-        c->still[j]++;
-        if (c->still[j] >= c->cfg.lock_cycles) {
+    case CPG_STAGE_SNAP:
+        /* still entrained and adapting: over measure_cycles cycles the mean period is the
+         * teacher's and the mean h is where the rule holds it (its bias included) */
+        if (!stationary(c, j)) {
+            c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT; /* lost the lock: adapt again */
+            pj_measure_reset(c, j);
+            break;
+        }
+        c->pj_per_sum[j] += x->period_q16;
+        c->pj_h_sum[j] += x->h_mean_q27;
+        c->pj_tsum[j] = (uint16_t)(c->pj_tsum[j] + m);
+        c->pj_n[j]++;
+        if (c->pj_n[j] >= c->cfg.measure_cycles) {
+            if (c->pj_tsum[j] + 1u < c->pj_n[j] || c->pj_tsum[j] > c->pj_n[j] + 1u) {
+                /* not one teacher period per cycle: a p:q resonance, not the teacher's frequency */
+                pj_boost(c, j);
+                c->jstage[j] = (uint8_t)CPG_STAGE_ADAPT;
+                pj_measure_reset(c, j);
+                break;
+            }
+            c->pj_per_e_q16[j] = fix_div_s64_u32(fx, c->pj_per_sum[j], c->pj_n[j]);
+            c->osc[j].h_q27 = fix_div_s64_u32(fx, c->pj_h_sum[j], c->pj_n[j]); /* tau1 frozen */
             c->k_q27[j] = 0; /* F = 0 */
-            c->jstage[j] = (uint8_t)CPG_STAGE_DONE;
+            c->jstage[j] = (uint8_t)CPG_STAGE_TRIM;
+            c->pj_round[j] = 0u;
+            pj_measure_reset(c, j);
+        }
+        break;
+    case CPG_STAGE_TRIM:
+        /* F = 0: the natural period at h against the teacher's; N h is nearly constant in h, so
+         * h <- h N_natural / N_teacher removes the rule's bias and the Euler step's shift. After
+         * a correction the next period is already the new one (the cycle's shape hardly moves) */
+        if (c->pj_round[j] == 0u && c->still[j] < PJ_FREE_SKIP) {
+            c->still[j]++;
+            break;
+        }
+        c->pj_per_sum[j] += x->period_q16;
+        c->pj_n[j]++;
+        if (c->pj_n[j] >= PJ_FREE_CYCLES) {
+            /* bounded to +-1/16: the adaptation left tau1 within a few per cent */
+            const int32_t ratio = fix_clamp(fix_ratio_u64(fx, (uint64_t)c->pj_per_sum[j],
+                                                          (uint64_t)c->pj_per_e_q16[j] * c->pj_n[j]),
+                                            FIX_ONE - (FIX_ONE >> 4), FIX_ONE + (FIX_ONE >> 4));
+            c->osc[j].h_q27 = fix_mul(fx, c->osc[j].h_q27, ratio);
+            c->pj_round[j]++;
+            pj_measure_reset(c, j);
+            if (c->pj_round[j] >= PJ_TRIM_ROUNDS) {
+                c->jstage[j] = (uint8_t)CPG_STAGE_DONE;
+            }
         }
         break;
     default:
@@ -467,15 +570,14 @@ static void per_joint_cycle(cpg_t *c, unsigned j)
 
 static void per_joint_mode_update(cpg_t *c)
 {
-    unsigned j, frozen = 0u, done = 0u;
+    unsigned j, adapting_n = 0u, done = 0u;
     for (j = 0u; j < c->cfg.n_joints; j++) {
-        frozen += c->jstage[j] != (uint8_t)CPG_STAGE_ADAPT;
+        adapting_n += c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT;
         done += c->jstage[j] == (uint8_t)CPG_STAGE_DONE;
     }
     c->stage = c->jstage[0];
-    if (c->mode == (uint8_t)CPG_MODE_LEARNING && frozen == c->cfg.n_joints) {
-        c->mode = (uint8_t)CPG_MODE_LOCKED;
-    }
+    /* LOCKED once no oscillator adapts freely; back to LEARNING when a snap found no lock */
+    c->mode = (uint8_t)(adapting_n > 0u ? CPG_MODE_LEARNING : CPG_MODE_LOCKED);
     if (done == c->cfg.n_joints && c->teacher_needed) {
         c->teacher_needed = 0u;
         c->have_params = 1u;
@@ -513,7 +615,9 @@ static void teacher_stats(cpg_t *c, unsigned j, int32_t q)
     if (!c->have_sample) {
         c->mean_q27[j] = q;
         c->mad_q27[j] = 0;
-        c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
+        if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
+            c->pattern[j].w_q27[0] = q; /* start the readout at the first sample: no step */
+        }
         return;
     }
     c->mean_q27[j] = fix_add(fx, c->mean_q27[j], fix_shr(fix_sub(fx, q, c->mean_q27[j]), sh));
@@ -692,7 +796,7 @@ static void tick_two_layer(cpg_t *c, const int32_t *teach, int32_t *out)
             const int32_t hp = c->probe.h_q27;
             const int32_t yp = cpg_osc_step(&c->probe, fx, &c->coef, 0, 0);
             if (cpg_osc_cross_update(&c->probe_cross, fx, yp, hp) && c->probe_cross.crossings > PROBE_SKIP
-                && c->meas_probe_n < c->cfg.measure_cycles) {
+                && c->meas_probe_n < PROBE_CYCLES) {
                 c->meas_probe += c->probe_cross.period_q16;
                 c->meas_probe_n++;
             }
@@ -710,6 +814,26 @@ static void tick_two_layer(cpg_t *c, const int32_t *teach, int32_t *out)
     }
 }
 
+/* per-joint: tau1 adapts in ADAPT and, still entrained, while the snap measures */
+static int adapting(const cpg_t *c, unsigned j)
+{
+    return c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT || c->jstage[j] == (uint8_t)CPG_STAGE_SNAP;
+}
+
+/* per-joint: count the teacher's upward crossings of its mean (armed half a MAD below it) */
+static void pj_teacher_cross(cpg_t *c, unsigned j, int32_t q)
+{
+    const int32_t d = fix_sub(&c->fx, q, c->mean_q27[j]);
+    if (d < -(c->mad_q27[j] >> 1)) {
+        c->pj_tarm[j] = 1u;
+    } else if (c->pj_tarm[j] && d >= 0) {
+        c->pj_tarm[j] = 0u;
+        if (c->pj_tn[j] != UINT16_MAX) {
+            c->pj_tn[j]++;
+        }
+    }
+}
+
 static void tick_per_joint(cpg_t *c, const int32_t *teach, int32_t *out)
 {
     fix_ctx_t *fx = &c->fx;
@@ -724,20 +848,26 @@ static void tick_per_joint(cpg_t *c, const int32_t *teach, int32_t *out)
         out[j] = fix_clamp(cpg_osc_output(&c->osc[j]), c->cfg.lim_lo_q27[j], c->cfg.lim_hi_q27[j]);
         c->f_prev_q27[j] = c->f_cur_q27[j];
         c->f_cur_q27[j] = have ? fix_clamp(teach[j], -F_LIMIT_Q27, F_LIMIT_Q27) : 0;
-        if (have && !c->have_sample) {
-            c->f_prev_q27[j] = c->f_cur_q27[j];
+        if (have) {
+            teacher_stats(c, j, c->f_cur_q27[j]);
+            pj_teacher_cross(c, j, c->f_cur_q27[j]);
+            if (!c->have_sample) {
+                c->f_prev_q27[j] = c->f_cur_q27[j];
+            }
         }
     }
     if (have) {
         c->have_sample = 1u;
+        if (c->n_samples != UINT32_MAX) {
+            c->n_samples++;
+        }
     }
     for (j = 0u; j < n; j++) {
         for (s = 1u; s <= S; s++) {
             const int32_t k = c->mode == (uint8_t)CPG_MODE_FREE ? 0 : c->k_q27[j];
             const int32_t kf = k != 0 ? fix_mul(fx, k, forcing_at(c, j, s)) : 0;
             const int32_t h = c->osc[j].h_q27;
-            const int32_t y = cpg_osc_step(&c->osc[j], fx, &c->coef, kf,
-                                           c->jstage[j] == (uint8_t)CPG_STAGE_ADAPT && learning);
+            const int32_t y = cpg_osc_step(&c->osc[j], fx, &c->coef, kf, learning && adapting(c, j));
             if (cpg_osc_cross_update(&c->cross[j], fx, y, h)) {
                 if (j == 0u) {
                     c->cycles++;
@@ -864,21 +994,215 @@ int cpg_export(const cpg_t *c, cpg_params_t *p)
     return CPG_OK;
 }
 
-int cpg_import(cpg_t *c, const cpg_params_t *p)
+/* Import checks. The blob comes from outside (a file, a flash page, the bus): every field is held
+ * against the invariants the core relies on, so that an accepted blob can neither reach undefined
+ * behaviour (int64 overflow) nor saturate the tick's Q4.27 arithmetic. The bounds, from the
+ * arithmetic of the tick:
+ *
+ * - Phase (two-layer): |z|^2 in [1 - 1/64, 1 + 1/64]. cpg_pattern_basis forms z^k, k <= 6, by
+ *   complex products without renormalising, so |z^k| <= (1 + 1/64)^3 = 1.047 < PHASE_ZMAX = 17/16
+ *   (the products' rounding adds a few LSB); every tick's renormalisation then pulls |z| back to 1
+ *   quadratically. (At |z| = 2.5, z^4 saturates and the next product a.re*b.re - a.im*b.im
+ *   overflows int64 in cpg_cplx_mul.)
+ * - Readout weights (two-layer): out = (w0 2^27 + sum_k a_k Re z^k + b_k Im z^k) >> 27 is summed
+ *   in int64; with |Re z^k|, |Im z^k| <= PHASE_ZMAX, |out| <= |w0| + PHASE_ZMAX sum_i |w_i|. We
+ *   require this to be <= PATTERN_MAX = 8 rad: then |acc| <= 2^57 (no int64 overflow) and |out|
+ *   < 16 (no saturation), for every phase the rotor can produce. Besides, its swing must stay within
+ *   the joint's limits widened by the joint's span + 1/4 rad on each side: a learned readout
+ *   reproduces a teacher clamped to the limits, with a small Fourier overshoot; the widening also
+ *   covers the triangle inequality's overestimate of the swing.
+ * - Oscillator states (free running, F = 0, h <= 1/2): ve, vf move to [ue]+, [uf]+ by the convex
+ *   step v += (h/2)([u]+ - v), and ue, uf to u0 - beta v - w [u']+ <= u0 by u += h (...), so
+ *   v >= 0 and u, v <= max(u0, start) are invariants of the running oscillator (its start after
+ *   cpg_osc_init is ue = 1/8). A state outside STATE_BOX = max(u0, 1/8): u in [-B, B], v in [0, B]
+ *   cannot have come from it. And the sub-step's sums must start in range: the right-hand sides
+ *   u0 - ue - beta ve - w [uf]+ (and the same for f) within +-RHS_MAX = 8, so the first Euler step
+ *   moves u by <= 4 (|u| <= 8 + 4 < 16) and leaves 8 for a forcing K F / 2 <= 4 * 4 / 2. (The
+ *   lower edge -B is not an invariant for every gain: u can fall towards u0 (1 - beta - w); for
+ *   the configured gains the fuzz target tests/fuzz/cpg_import checks that no accepted blob
+ *   saturates anything in two seconds of free running.)
+ * - h = dt / tau1: tau1 in the configuration's range 0.005..4 s, and h <= 1/2 (Euler stability,
+ *   as cpg_init requires of the initial tau1 and cpg_osc keeps the adapted h).
+ * - Period (oscillator 0, sub-steps, Q16): measured (> 0), at least two ticks (an output sampled
+ *   once a tick cannot carry a faster rhythm), short enough that the time since the last crossing
+ *   (up to 1.25 periods + a tick) fits since_cross_q16 (Q15.16: < 2^15 sub-steps; beyond, it
+ *   saturates every tick), and the one of its own h: N h within a factor 2 of the closed form
+ *   2 pi / 0.70431 = 8.92 (the Euler step shifts it by O(h), a few per cent).
+ * - Crossing detector: the position inside its step in [0, 1]; steps since the crossing at most
+ *   1.25 periods + one tick; two-layer: since_q16 is exactly steps + (1 - position) (that is how
+ *   the tick keeps it) - an imported controller measures its next period from these.
+ * - K is not stored: an imported controller runs with K = 0 (free running).
+ * - Entries the layout does not use, and the reserved bytes, are zero (cpg_export writes them so).
+ */
+#define PHASE_TOL_Q27 (FIX_ONE >> 6)
+#define PHASE_ZMAX_NUM 17
+#define PHASE_ZMAX_SHIFT 4u
+#define PATTERN_MAX_Q27 ((int64_t)8 << FIX_FRAC)
+#define RANGE_SLACK_Q27 ((int64_t)FIX_ONE >> 2)
+#define RHS_MAX_Q27 ((int64_t)8 << FIX_FRAC)
+#define OSC_KICK_Q27 ((int32_t)1 << 24) /* cpg_osc_init's ue */
+
+static int all_zero(const void *p, size_t n)
 {
+    const uint8_t *b = (const uint8_t *)p;
+    size_t i;
+    for (i = 0u; i < n; i++) {
+        if (b[i] != 0u) {
+            return 0;
+        }
+    }
+    return 1;
+}
+
+static int64_t abs64(int64_t v) { return v < 0 ? -v : v; } /* |v| < 2^62 here */
+
+static int check_osc(const cpg_t *c, const cpg_osc_t *o)
+{
+    const int64_t h = o->h_q27, step = c->step_s_q27;
+    const int32_t B = c->cfg.u0_q27 > OSC_KICK_Q27 ? c->cfg.u0_q27 : OSC_KICK_Q27;
+    int64_t rhs_e, rhs_f;
+    /* tau1 = step / h in [0.005, 4] s, h <= 1/2 */
+    if (h <= 0 || h > FIX_ONE / 2 || 4 * h < step || 5 * h > 1000 * step) {
+        return CPG_E_BLOB_TAU;
+    }
+    if (o->ue_q27 < -B || o->ue_q27 > B || o->uf_q27 < -B || o->uf_q27 > B || o->ve_q27 < 0
+        || o->ve_q27 > B || o->vf_q27 < 0 || o->vf_q27 > B) {
+        return CPG_E_BLOB_STATE;
+    }
+    rhs_e = (int64_t)c->cfg.u0_q27 - o->ue_q27 - (((int64_t)c->cfg.beta_q27 * o->ve_q27) >> FIX_FRAC)
+            - (((int64_t)c->cfg.w_q27 * (o->uf_q27 > 0 ? o->uf_q27 : 0)) >> FIX_FRAC);
+    rhs_f = (int64_t)c->cfg.u0_q27 - o->uf_q27 - (((int64_t)c->cfg.beta_q27 * o->vf_q27) >> FIX_FRAC)
+            - (((int64_t)c->cfg.w_q27 * (o->ue_q27 > 0 ? o->ue_q27 : 0)) >> FIX_FRAC);
+    if (abs64(rhs_e) > RHS_MAX_Q27 || abs64(rhs_f) > RHS_MAX_Q27) {
+        return CPG_E_BLOB_STATE;
+    }
+    return CPG_OK;
+}
+
+static int check_pattern(const cpg_t *c, unsigned j, const cpg_pattern_t *w)
+{
+    const unsigned nw = 1u + 2u * c->cfg.n_harmonics;
+    const int64_t lo = c->cfg.lim_lo_q27[j], hi = c->cfg.lim_hi_q27[j];
+    const int64_t slack = (hi - lo) + RANGE_SLACK_Q27;
+    int64_t sum = 0, swing;
+    unsigned i;
+    for (i = 1u; i < nw; i++) {
+        sum += abs64(w->w_q27[i]);
+    }
+    swing = (sum * PHASE_ZMAX_NUM) >> PHASE_ZMAX_SHIFT; /* < 2^40 */
+    if (abs64(w->w_q27[0]) + swing > PATTERN_MAX_Q27) {
+        return CPG_E_BLOB_PATTERN;
+    }
+    if (w->w_q27[0] - swing < lo - slack || w->w_q27[0] + swing > hi + slack) {
+        return CPG_E_BLOB_RANGE;
+    }
+    return CPG_OK;
+}
+
+static int check_timing(const cpg_t *c, const cpg_params_t *p)
+{
+    const int64_t S = c->cfg.substeps, period = p->period_q16;
+    const int64_t nh = period * p->osc[0].h_q27; /* Q43, < 2^58 */
+    const int64_t ref = (int64_t)SEED_CONST_Q27 << 16 /* 2 pi / 0.70431 */;
+    const int64_t max_since = period + period / 4 + (S << 16);
+    if (period < ((2 * S) << 16) || max_since > INT32_MAX || 2 * nh < ref || nh > 2 * ref) {
+        return CPG_E_BLOB_PERIOD;
+    }
+    if (p->cross_frac_q27 < 0 || p->cross_frac_q27 > FIX_ONE || ((int64_t)p->cross_steps << 16) > max_since) {
+        return CPG_E_BLOB_CROSSING;
+    }
+    if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
+        const int64_t since = ((int64_t)p->cross_steps << 16)
+                              + fix_rshift_round64((int64_t)FIX_ONE - p->cross_frac_q27, FIX_FRAC - 16);
+        if (p->since_q16 != since) {
+            return CPG_E_BLOB_CROSSING;
+        }
+    }
+    return CPG_OK;
+}
+
+static int check_phase(const cpg_cplx_t z)
+{
+    int64_t m2;
+    if (z.re_q27 < -2 * FIX_ONE || z.re_q27 > 2 * FIX_ONE || z.im_q27 < -2 * FIX_ONE || z.im_q27 > 2 * FIX_ONE) {
+        return CPG_E_BLOB_PHASE;
+    }
+    m2 = ((int64_t)z.re_q27 * z.re_q27 + (int64_t)z.im_q27 * z.im_q27) >> FIX_FRAC;
+    return abs64(m2 - FIX_ONE) > PHASE_TOL_Q27 ? CPG_E_BLOB_PHASE : CPG_OK;
+}
+
+int cpg_check_params(const cpg_t *c, const cpg_params_t *p, int *index)
+{
+    const unsigned n = c != NULL ? c->cfg.n_joints : 0u;
+    const int two_layer = c != NULL && c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER;
     unsigned j;
+    int rc;
+    if (index != NULL) {
+        *index = -1;
+    }
     if (c == NULL || p == NULL) {
         return CPG_E_NULL;
     }
-    if (p->magic != CPG_PARAMS_MAGIC || p->version != CPG_PARAMS_VERSION || p->check != fletcher32(p)
-        || p->layout != c->cfg.layout || p->n_joints != c->cfg.n_joints
-        || p->n_harmonics != c->cfg.n_harmonics || p->step_us != c->step_us) {
+    if (p->magic != CPG_PARAMS_MAGIC) {
         return CPG_E_BLOB;
     }
-    for (j = 0u; j < c->cfg.n_joints; j++) {
-        if (p->osc[j].h_q27 <= 0 || p->osc[j].h_q27 > FIX_ONE / 2) {
-            return CPG_E_BLOB;
+    if (p->version != CPG_PARAMS_VERSION) {
+        return CPG_E_BLOB_VERSION;
+    }
+    if (p->check != fletcher32(p)) {
+        return CPG_E_BLOB_CHECKSUM;
+    }
+    if (p->layout != c->cfg.layout) {
+        return CPG_E_BLOB_LAYOUT;
+    }
+    if (p->n_joints != c->cfg.n_joints) {
+        return CPG_E_BLOB_JOINTS;
+    }
+    if (p->n_harmonics != c->cfg.n_harmonics) {
+        return CPG_E_BLOB_HARMONICS;
+    }
+    if (p->step_us != c->step_us) {
+        return CPG_E_BLOB_STEP;
+    }
+    if (!all_zero(p->reserved, sizeof p->reserved)
+        || (!two_layer && (p->since_q16 != 0 || p->phase.re_q27 != FIX_ONE || p->phase.im_q27 != 0))) {
+        return CPG_E_BLOB_UNUSED;
+    }
+    for (j = 0u; j < (unsigned)CPG_MAX_JOINTS; j++) {
+        const unsigned used_w = j < n && two_layer ? 1u + 2u * c->cfg.n_harmonics : 0u;
+        if ((j >= n && !all_zero(&p->osc[j], sizeof p->osc[j]))
+            || !all_zero(&p->pattern[j].w_q27[used_w], (CPG_PATTERN_NW - used_w) * sizeof(int32_t))) {
+            if (index != NULL) {
+                *index = (int)j;
+            }
+            return CPG_E_BLOB_UNUSED;
         }
+    }
+    for (j = 0u; j < n; j++) {
+        rc = check_osc(c, &p->osc[j]);
+        if (rc == CPG_OK && two_layer) {
+            rc = check_pattern(c, j, &p->pattern[j]);
+        }
+        if (rc != CPG_OK) {
+            if (index != NULL) {
+                *index = (int)j;
+            }
+            return rc;
+        }
+    }
+    rc = check_timing(c, p);
+    if (rc == CPG_OK && two_layer) {
+        rc = check_phase(p->phase);
+    }
+    return rc;
+}
+
+int cpg_import(cpg_t *c, const cpg_params_t *p)
+{
+    unsigned j;
+    const int rc = cpg_check_params(c, p, NULL);
+    if (rc != CPG_OK) {
+        return rc;
     }
     reset_learning(c);
     for (j = 0u; j < c->cfg.n_joints; j++) {
@@ -888,12 +1212,14 @@ int cpg_import(cpg_t *c, const cpg_params_t *p)
         c->jstage[j] = (uint8_t)CPG_STAGE_DONE;
         c->pattern[j] = p->pattern[j];
     }
+    /* oscillator 0's last crossing was cross_steps steps (and a fraction) ago: its next period is
+     * measured exactly */
     c->cross[0].period_q16 = p->period_q16;
-    if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER && p->period_q16 > 0) {
-        /* the generator's last crossing was since_q16 steps ago */
-        c->cross[0].crossings = 1u;
-        c->cross[0].steps = p->cross_steps;
-        c->cross[0].frac_q27 = p->cross_frac_q27;
+    c->cross[0].crossings = 1u;
+    c->cross[0].steps = p->cross_steps;
+    c->cross[0].frac_q27 = p->cross_frac_q27;
+    if (c->cfg.layout == (uint8_t)CPG_LAYOUT_TWO_LAYER) {
+        /* the readout phase: since_q16 steps after the generator's last crossing */
         c->since_cross_q16 = p->since_q16;
         cpg_phase_set_period(&c->phase, &c->fx, p->period_q16, c->cfg.substeps);
         c->phase.z = p->phase;
@@ -904,4 +1230,35 @@ int cpg_import(cpg_t *c, const cpg_params_t *p)
     c->have_params = 1u;
     c->mode = (uint8_t)CPG_MODE_IDLE;
     return CPG_OK;
+}
+
+const char *cpg_strerror(int rc)
+{
+    switch (rc) {
+    case CPG_OK: return "ok";
+    case CPG_E_NULL: return "a NULL pointer argument";
+    case CPG_E_JOINTS: return "joint count not in 1..CPG_MAX_JOINTS, or the rhythm joint is not one of them";
+    case CPG_E_HARMONICS: return "readout harmonics out of range";
+    case CPG_E_TIMING: return "tick, sub-steps or tau1 give an invalid oscillator step";
+    case CPG_E_LIMITS: return "a joint's lower limit is above its upper limit";
+    case CPG_E_PARAM: return "a gain, tau1 or schedule parameter is out of range";
+    case CPG_E_STATE: return "command not valid in the current mode";
+    case CPG_E_BLOB: return "not a CPG parameter blob (bad magic)";
+    case CPG_E_LAYOUT: return "unknown layout";
+    case CPG_E_BLOB_VERSION: return "parameter blob of another format version";
+    case CPG_E_BLOB_CHECKSUM: return "parameter blob checksum mismatch (corrupt)";
+    case CPG_E_BLOB_LAYOUT: return "parameters learned with the other CPG layout";
+    case CPG_E_BLOB_JOINTS: return "parameters learned for another number of joints";
+    case CPG_E_BLOB_HARMONICS: return "parameters learned with another number of readout harmonics";
+    case CPG_E_BLOB_STEP: return "parameters learned with another oscillator sub-step";
+    case CPG_E_BLOB_UNUSED: return "reserved bytes or entries the layout does not use are not zero";
+    case CPG_E_BLOB_TAU: return "an oscillator's tau1 is outside 0.005..4 s or its step h = dt/tau1 above 1/2";
+    case CPG_E_BLOB_STATE: return "an oscillator state is outside the bounds that keep its arithmetic in range";
+    case CPG_E_BLOB_PERIOD: return "the oscillator period is missing, shorter than two ticks, too long to count, or not the one of its tau1";
+    case CPG_E_BLOB_CROSSING: return "the crossing detector's state disagrees with the period or the phase";
+    case CPG_E_BLOB_PHASE: return "the readout phase is off the unit circle";
+    case CPG_E_BLOB_PATTERN: return "readout weights beyond the bound that keeps the readout in Q4.27 range";
+    case CPG_E_BLOB_RANGE: return "a readout would swing far beyond its joint's limits";
+    default: return "unknown error code";
+    }
 }

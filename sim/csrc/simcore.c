@@ -1,5 +1,5 @@
-/* simcore: see simcore.h. Numbers and behaviours cited from the SimSpark reference (physics.json,
- * the reference README's "Agent protocol", "Latency" and "Surprising things"). */
+/* simcore: see simcore.h. Numbers and behaviours cited from the JSON files in sim/reference/ (SimSpark:
+ * physics.json, including its timing.cycle_order for the server's agent loop). */
 #include "simcore.h"
 
 #include <math.h>

@@ -16,11 +16,14 @@
  * wall time into the controller: the same SYNC stream gives the same frames.
  *
  * Logs go to stderr, one line each. SIGINT/SIGTERM end the run cleanly (status 0) with a summary.
- * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost, 4 bus error.
+ * Before either loop the CANopen master (firmware/canopen) boots the drives: NMT reset, boot-ups,
+ * SDO configuration, CiA 402 enable, NMT start (--canopen-boot); in lockstep the simulator serves
+ * it before SYNC 1. A failed boot is one error line and exit status 3.
+ *
+ * Exit status: 0 done, 2 bad usage/configuration, 3 peer missing or lost (or the boot failed), 4 bus error.
  */
 #define _GNU_SOURCE
 #include <errno.h>
-#include <fcntl.h>
 #include <getopt.h>
 #include <limits.h>
 #include <poll.h>
@@ -29,12 +32,13 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
 #include <time.h>
 #include <unistd.h>
 
+#include "co_master.h"
 #include "ctrl_app.h"
 #include "host_bus.h"
+#include "host_nv.h"
 #include "port.h"
 #include "proto.h"
 
@@ -50,7 +54,10 @@ static void on_signal(int sig) { g_stop = sig; }
 
 typedef struct {
     host_bus_t bus;
+    co_master_t *co;  /* the CANopen master (boot, heartbeat consumer, recoveries) */
+    uint32_t recovering; /* bit j: servo j's recovery runs */
     const char *nv_dir;
+    const ctrl_t *ctrl; /* a parameter file is checked against its CPG when read */
     int verbose;
     uint64_t tick_no; /* for log lines */
     uint32_t tx_fail_logged;
@@ -91,6 +98,9 @@ static uint64_t port_now_us(void *user)
 static int port_can_tx(void *user, const proto_frame_t *f)
 {
     host_t *h = (host_t *)user;
+    proto_frame_t w;
+    if (h->co != NULL && co_pdo_to_wire(h->co, f, &w))
+        f = &w; /* a drive on the standard profile: controlword + target position */
     if (host_bus_send(&h->bus, f) == 0)
         return PORT_OK;
     if (h->tx_fail_logged++ < 5u)
@@ -108,79 +118,70 @@ static void port_log(void *user, int level, const char *event, int32_t a, int32_
         (long)a, (long)b);
 }
 
-static int nv_path(const host_t *h, unsigned slot, char *buf, size_t n, const char *suffix)
-{
-    int k = snprintf(buf, n, "%s/cpg_params_%u.bin%s", h->nv_dir, slot, suffix);
-    return k > 0 && (size_t)k < n ? 0 : -1;
-}
-
-/* atomic store: write a temporary file, fsync, rename over the old one */
+/* atomic store: a temporary file, fsync, rename over the old one (host_nv.c) */
 static int port_nv_write(void *user, unsigned slot, const uint8_t *data, uint32_t len)
 {
     host_t *h = (host_t *)user;
-    char tmp[PATH_MAX], dst[PATH_MAX];
-    size_t off = 0u;
-    int fd;
+    char dst[PATH_MAX], err[PATH_MAX + 200];
     if (h->nv_dir == NULL)
         return PORT_E_NOSTORE;
-    if (slot > 3u || nv_path(h, slot, dst, sizeof dst, "") < 0 ||
-        nv_path(h, slot, tmp, sizeof tmp, ".tmp") < 0)
+    if (slot > 3u || host_nv_path(h->nv_dir, slot, "", dst, sizeof dst) != HOST_NV_OK)
         return PORT_E_IO;
-    fd = open(tmp, O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-    if (fd < 0) {
-        say("error", "store: cannot create %s: %s", tmp, strerror(errno));
-        return PORT_E_IO;
-    }
-    while (off < len) {
-        ssize_t w = write(fd, data + off, len - off);
-        if (w <= 0) {
-            say("error", "store: cannot write %s: %s", tmp, strerror(errno));
-            close(fd);
-            unlink(tmp);
-            return PORT_E_IO;
-        }
-        off += (size_t)w;
-    }
-    if (fsync(fd) < 0 || close(fd) < 0 || rename(tmp, dst) < 0) {
-        say("error", "store: cannot commit %s: %s", dst, strerror(errno));
-        unlink(tmp);
+    if (host_nv_write_file(dst, data, len, err, sizeof err) != HOST_NV_OK) {
+        say("error", "store: %s", err);
         return PORT_E_IO;
     }
     say("info", "stored learned parameters in %s (%u bytes)", dst, (unsigned)len);
     return PORT_OK;
 }
 
+/* Reads slot's file and checks its contents against the controller (cpg_check_params, so the
+ * reason is said in words with the file's name): one line `load: FILE: reason` on refusal.
+ * Returns PORT_OK, PORT_E_IO/PORT_E_SIZE (the file), or the CPG_E_BLOB* reason (below every
+ * PORT_E_* code, so the application's log tells them apart). */
+static int load_file(const host_t *h, unsigned slot, uint8_t *data, uint32_t len, const char *who)
+{
+    char src[PATH_MAX], err[PATH_MAX + 200];
+    int rc;
+    if (host_nv_path(h->nv_dir, slot, "", src, sizeof src) != HOST_NV_OK) {
+        say("error", "%s: the path of slot %u under %s is too long", who, slot, h->nv_dir);
+        return PORT_E_IO;
+    }
+    rc = host_nv_read_file(src, data, len, err, sizeof err);
+    if (rc != HOST_NV_OK) {
+        say("error", "%s: %s", who, err);
+        return rc == HOST_NV_E_SIZE ? PORT_E_SIZE : PORT_E_IO;
+    }
+    if (h->ctrl != NULL && len == (uint32_t)sizeof(cpg_params_t)) {
+        static cpg_params_t p; /* aligned copy; static: 1.6 kB off the stack */
+        int index;
+        memcpy(&p, data, sizeof p);
+        rc = cpg_check_params(&h->ctrl->cpg, &p, &index);
+        if (rc != CPG_OK) {
+            const char *name = NULL;
+            char where[64] = "";
+            if (index >= 0 && (rc == CPG_E_BLOB_PATTERN || rc == CPG_E_BLOB_RANGE))
+                name = proto_joint_name(h->ctrl->cfg.joint[index]);
+            if (name != NULL)
+                snprintf(where, sizeof where, " (joint %s)", name);
+            else if (index >= 0)
+                snprintf(where, sizeof where, " (%s %d)",
+                         rc == CPG_E_BLOB_UNUSED ? "entry" : "oscillator", index);
+            say("error", "%s: %s: refused: %s%s", who, src, cpg_strerror(rc), where);
+            return rc;
+        }
+    }
+    return PORT_OK;
+}
+
 static int port_nv_read(void *user, unsigned slot, uint8_t *data, uint32_t len)
 {
     host_t *h = (host_t *)user;
-    char src[PATH_MAX];
-    struct stat st;
-    size_t off = 0u;
-    int fd;
     if (h->nv_dir == NULL)
         return PORT_E_NOSTORE;
-    if (slot > 3u || nv_path(h, slot, src, sizeof src, "") < 0)
+    if (slot > 3u)
         return PORT_E_IO;
-    fd = open(src, O_RDONLY | O_CLOEXEC);
-    if (fd < 0) {
-        say("error", "load: cannot open %s: %s", src, strerror(errno));
-        return PORT_E_IO;
-    }
-    if (fstat(fd, &st) < 0 || st.st_size != (off_t)len) {
-        say("error", "load: %s has %lld bytes, expected %u", src, (long long)st.st_size, (unsigned)len);
-        close(fd);
-        return PORT_E_SIZE;
-    }
-    while (off < len) {
-        ssize_t r = read(fd, data + off, len - off);
-        if (r <= 0) {
-            close(fd);
-            return PORT_E_IO;
-        }
-        off += (size_t)r;
-    }
-    close(fd);
-    return PORT_OK;
+    return load_file(h, slot, data, len, "load");
 }
 
 /* ---- options ---- */
@@ -196,6 +197,10 @@ typedef struct {
     int verbose;
     const char *nv_dir;
     ctrl_config_t cfg;
+    co_config_t co;
+    long hb_consumer_ms;
+    uint32_t std_mask;       /* bit j: servo j on the standard PDO profile */
+    long units_per_rad;      /* their position units per rad */
 } opts_t;
 
 static void usage(FILE *to)
@@ -219,6 +224,8 @@ static void usage(FILE *to)
         "  --watch all|none|LIST    servos whose state frames the watchdog watches (default all)\n"
         "  --watchdog-ticks N       ticks without servo state before the posture is held (default 3)\n"
         "  --heartbeat-ticks N      controller heartbeat period in ticks, 0 = off (default 50)\n"
+        "  --stop-ramp-ticks N      CTRL_CMD stop blends to the home posture over N ticks, 0 = stop\n"
+        "                           where it is (default 250)\n"
         "  --nv-dir DIR             where store/load commands keep learned parameters\n"
         "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
         "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
@@ -226,9 +233,24 @@ static void usage(FILE *to)
         "                           integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
         "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad,\n"
         "                           decimal numbers, e.g. 0.5,0.5,0.1 (default off)\n"
+        "  --canopen-boot full|enable|none   start-up of the drives (firmware/canopen/README.md): full =\n"
+        "                           NMT reset, boot-up wait, SDO configuration read back, CiA 402\n"
+        "                           enable, NMT start (default); enable = without the configuration\n"
+        "                           (drives that stored it); none = drives already enabled (a restart)\n"
+        "  --sdo-timeout-ms N       one SDO transfer, 1..10000 ms (default 100; 2 retries)\n"
+        "  --bootup-timeout-ms N    NMT reset -> all boot-ups, per try (default 1000; 3 more tries)\n"
+        "  --drive-heartbeat-ms N   heartbeat time written to each drive's 0x1017 (default 1000)\n"
+        "  --heartbeat-consumer-ms N  a drive heartbeat missing this long = drive lost: posture held,\n"
+        "                           EMCY 0x8130 (default 1.5 x --drive-heartbeat-ms)\n"
+        "  --no-drive-fault-hold    a drive's fault bit does not hold the posture (default: it does)\n"
+        "  --standard-pdo all|none|LIST  drives mapped with CiA 402's own objects (controlword +\n"
+        "                           target position, statusword + position actual) instead of the\n"
+        "                           DBC's compact PDOs: commercial drives (real time only; default none)\n"
+        "  --position-units-per-rad N   their position units per rad, integer (default 10000: 1e-4 rad;\n"
+        "                           a 16384-count encoder on the joint: 2608)\n"
         "  -v, --verbose            debug log lines\n"
         "  -h, --help               this text\n"
-        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep), 4 bus error.\n",
+        "Exit status: 0 done, 2 bad usage, 3 peer missing or lost (lockstep) or CANopen boot failed, 4 bus error.\n",
         HOST_BUS_UDP_PORT);
 }
 
@@ -392,7 +414,8 @@ static int parse_joints(const char *opt, const char *s, uint8_t *out, unsigned m
 static int parse_opts(int argc, char **argv, opts_t *o)
 {
     enum { O_BUS = 256, O_CHANNEL, O_PORT, O_LOCKSTEP, O_TICK, O_TICKS, O_PEER, O_CONNECT,
-           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING };
+           O_JOINTS, O_RHYTHM, O_LAYOUT, O_WATCH, O_WDT, O_STOP_RAMP, O_HB, O_NV, O_LEARN, O_LOAD, O_HEADING,
+           O_CO_BOOT, O_SDO_TMO, O_BOOT_TMO, O_DRIVE_HB, O_HB_CONS, O_NO_FAULT_HOLD, O_STD_PDO, O_UNITS };
     static const struct option longs[] = {
         {"bus", required_argument, 0, O_BUS}, {"channel", required_argument, 0, O_CHANNEL},
         {"port", required_argument, 0, O_PORT}, {"lockstep", no_argument, 0, O_LOCKSTEP},
@@ -402,9 +425,17 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         {"joints", required_argument, 0, O_JOINTS}, {"rhythm", required_argument, 0, O_RHYTHM},
         {"layout", required_argument, 0, O_LAYOUT}, {"watch", required_argument, 0, O_WATCH},
         {"watchdog-ticks", required_argument, 0, O_WDT},
+        {"stop-ramp-ticks", required_argument, 0, O_STOP_RAMP},
         {"heartbeat-ticks", required_argument, 0, O_HB}, {"nv-dir", required_argument, 0, O_NV},
         {"learn", no_argument, 0, O_LEARN}, {"load", required_argument, 0, O_LOAD},
         {"heading-reflex", required_argument, 0, O_HEADING},
+        {"canopen-boot", required_argument, 0, O_CO_BOOT}, {"sdo-timeout-ms", required_argument, 0, O_SDO_TMO},
+        {"bootup-timeout-ms", required_argument, 0, O_BOOT_TMO},
+        {"drive-heartbeat-ms", required_argument, 0, O_DRIVE_HB},
+        {"heartbeat-consumer-ms", required_argument, 0, O_HB_CONS},
+        {"no-drive-fault-hold", no_argument, 0, O_NO_FAULT_HOLD},
+        {"standard-pdo", required_argument, 0, O_STD_PDO},
+        {"position-units-per-rad", required_argument, 0, O_UNITS},
         {"verbose", no_argument, 0, 'v'}, {"help", no_argument, 0, 'h'}, {0, 0, 0, 0}};
     const char *rhythm = NULL;
     long v;
@@ -417,7 +448,10 @@ static int parse_opts(int argc, char **argv, opts_t *o)
     o->peer_timeout_ms = 1000;
     o->connect_timeout_ms = 10000;
     o->load_slot = -1;
+    o->units_per_rad = 10000;
     ctrl_default_config(&o->cfg);
+    co_default_config(&o->co);
+    o->cfg.drive_fault_hold = 1u;
     opterr = 0;
     while ((c = getopt_long(argc, argv, "vh", longs, NULL)) != -1) {
         switch (c) {
@@ -487,6 +521,10 @@ static int parse_opts(int argc, char **argv, opts_t *o)
             if (parse_long("--watchdog-ticks", optarg, 1, 1000, &v) < 0) return -1;
             o->cfg.watchdog_ticks = (uint16_t)v;
             break;
+        case O_STOP_RAMP:
+            if (parse_long("--stop-ramp-ticks", optarg, 0, 1000, &v) < 0) return -1;
+            o->cfg.stop_ramp_ticks = (uint16_t)v;
+            break;
         case O_HB:
             if (parse_long("--heartbeat-ticks", optarg, 0, 65535, &v) < 0) return -1;
             o->cfg.heartbeat_ticks = (uint16_t)v;
@@ -499,6 +537,53 @@ static int parse_opts(int argc, char **argv, opts_t *o)
             break;
         case O_HEADING:
             if (parse_heading("--heading-reflex", optarg, &o->cfg.hdg) < 0) return -1;
+            break;
+        case O_CO_BOOT:
+            if (strcmp(optarg, "full") == 0)
+                o->co.boot = CO_BOOT_FULL;
+            else if (strcmp(optarg, "enable") == 0)
+                o->co.boot = CO_BOOT_ENABLE;
+            else if (strcmp(optarg, "none") == 0)
+                o->co.boot = CO_BOOT_NONE;
+            else {
+                say("error", "option --canopen-boot: '%s' is not full, enable or none", optarg);
+                return -1;
+            }
+            break;
+        case O_SDO_TMO:
+            if (parse_long("--sdo-timeout-ms", optarg, 1, 10000, &v) < 0) return -1;
+            o->co.sdo_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_BOOT_TMO:
+            if (parse_long("--bootup-timeout-ms", optarg, 1, 60000, &v) < 0) return -1;
+            o->co.bootup_timeout_us = (uint32_t)v * 1000u;
+            break;
+        case O_DRIVE_HB:
+            if (parse_long("--drive-heartbeat-ms", optarg, 1, 65535, &v) < 0) return -1;
+            o->co.heartbeat_ms = (uint16_t)v;
+            break;
+        case O_HB_CONS:
+            if (parse_long("--heartbeat-consumer-ms", optarg, 1, 600000, &v) < 0) return -1;
+            o->hb_consumer_ms = v;
+            break;
+        case O_NO_FAULT_HOLD: o->cfg.drive_fault_hold = 0u; break;
+        case O_STD_PDO:
+            if (strcmp(optarg, "all") == 0)
+                o->std_mask = (1u << PROTO_N_SERVOS) - 1u;
+            else if (strcmp(optarg, "none") == 0)
+                o->std_mask = 0u;
+            else {
+                int k;
+                n = parse_joints("--standard-pdo", optarg, list, PROTO_N_SERVOS);
+                if (n < 0) return -1;
+                o->std_mask = 0u;
+                for (k = 0; k < n; k++)
+                    o->std_mask |= 1u << list[k];
+            }
+            break;
+        case O_UNITS:
+            if (parse_long("--position-units-per-rad", optarg, 1, 100000000, &v) < 0) return -1;
+            o->units_per_rad = v;
             break;
         case 'v': o->verbose = 1; break;
         case 'h': usage(stdout); exit(0);
@@ -533,6 +618,15 @@ static int parse_opts(int argc, char **argv, opts_t *o)
         return -1;
     }
     o->cfg.produce_sync = (uint8_t)(o->lockstep ? 0u : 1u);
+    if (o->std_mask != 0u && o->lockstep) {
+        say("error", "option --standard-pdo: real time only (lockstep needs the compact PDOs' SYNC echo)");
+        return -1;
+    }
+    {   /* the heartbeat consumer counts ticks (deterministic in lockstep) */
+        long ms = o->hb_consumer_ms > 0 ? o->hb_consumer_ms : (long)o->co.heartbeat_ms * 3L / 2L;
+        long ticks = (ms * 1000L + (long)o->cfg.tick_us - 1L) / (long)o->cfg.tick_us;
+        o->co.hb_consumer_ticks = (uint16_t)(ticks < 1L ? 1L : ticks > 65535L ? 65535L : ticks);
+    }
     return 0;
 }
 
@@ -542,6 +636,49 @@ typedef struct {
     uint64_t overruns;
     int64_t max_late_ns;
 } run_stats_t;
+
+/* the CANopen master around a tick: its heartbeat consumer before (a lost drive holds this
+ * tick's posture), the recoveries a resume asked for after */
+static void before_tick(host_t *h, ctrl_t *c)
+{
+    uint8_t node = 0u;
+    while (co_tick(h->co, &node) == CO_EV_LOST)
+        ctrl_drive_event(c, node, PROTO_EMCY_HEARTBEAT);
+}
+
+static void after_tick(host_t *h, ctrl_t *c)
+{
+    unsigned j;
+    for (j = 0u; j < PROTO_N_SERVOS; j++) {
+        const uint32_t bit = 1u << j;
+        if ((c->recover_due & bit) && !(h->recovering & bit) && co_recover(h->co, (uint8_t)(j + 1u)) == CO_OK)
+            h->recovering |= bit;
+        if ((h->recovering & bit) && co_drive_ready(h->co, (uint8_t)(j + 1u))) {
+            h->recovering &= ~bit;
+            ctrl_drive_ok(c, (uint8_t)(j + 1u));
+        }
+    }
+}
+
+/* the master's one-line error, if its boot or a recovery failed; returns EXIT_PEER then */
+static int co_failed(host_t *h, const char *channel)
+{
+    char line[200];
+    if (co_result(h->co) == CO_OK)
+        return 0;
+    co_status(h->co, line, sizeof line);
+    say("error", "canopen boot on %s: %s", channel, line);
+    return EXIT_PEER;
+}
+
+static void boot_report(host_t *h)
+{
+    const co_master_t *m = h->co;
+    say("info", "canopen: boot done in %llu us (%lu SDO transfers, %lu frames sent, %lu received, %lu SDO timeouts, %lu late answers)",
+        (unsigned long long)(m->t_done_us - m->t_start_us), (unsigned long)m->sdo_transfers,
+        (unsigned long)m->tx_frames, (unsigned long)m->rx_frames, (unsigned long)m->sdo_timeouts,
+        (unsigned long)m->sdo_stale);
+}
 
 /* drain every pending frame; in lockstep tick on each new SYNC. Returns -1 on a bus error. */
 static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t *rs, int64_t *last_sync)
@@ -554,14 +691,27 @@ static int drain(host_t *h, ctrl_t *c, int lockstep, long max_ticks, run_stats_t
             say("error", "bus receive failed: %s", strerror(errno));
             return -1;
         }
+        {
+            proto_frame_t g;
+            if (co_pdo_from_wire(h->co, &f, c->counter, &g))
+                f = g; /* a standard-profile drive's state, as the application reads it */
+        }
+        if (co_on_frame(h->co, &f))
+            continue; /* SDO answers, boot-ups during the boot: the master's */
         ev = ctrl_on_frame(c, &f, &counter);
         if (!lockstep)
             continue;
+        if ((ev == CTRL_RX_SYNC || ev == CTRL_RX_SYNC_DUP) && !co_boot_done(h->co)) {
+            say("warn", "SYNC %u before the CANopen boot is done: ignored", (unsigned)counter);
+            continue;
+        }
         if (ev == CTRL_RX_SYNC) {
             h->tick_no = (uint64_t)rs->ticks + 1u;
+            before_tick(h, c);
             if (ctrl_tick(c, counter) < 0)
                 say("error", "tick %ld failed", rs->ticks + 1);
             rs->ticks++;
+            after_tick(h, c);
             *last_sync = now_ns();
             if (max_ticks > 0 && rs->ticks >= max_ticks)
                 return 1;
@@ -591,11 +741,14 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t t0 = now_ns();
     int64_t last_sync = 0, next_hb = t0 + PREOP_HB_NS;
-    int r;
+    int r, reported = 0;
     while (!g_stop) {
         int64_t until = c->started ? last_sync + o->peer_timeout_ms * 1000000LL
                                    : (next_hb < t0 + o->connect_timeout_ms * 1000000LL
                                           ? next_hb : t0 + o->connect_timeout_ms * 1000000LL);
+        uint64_t co_at = co_next_deadline_us(h->co);
+        if (co_at != UINT64_MAX && (int64_t)co_at * 1000LL < until)
+            until = (int64_t)co_at * 1000LL;
         if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
             say("error", "poll failed: %s", strerror(errno));
             return EXIT_BUS;
@@ -607,6 +760,13 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
             return 0;
         if (g_stop)
             break;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        if (!reported && co_boot_done(h->co)) {
+            reported = 1;
+            boot_report(h);
+        }
         if (!c->started) {
             int64_t now = now_ns();
             if (now - t0 >= o->connect_timeout_ms * 1000000LL) {
@@ -630,8 +790,25 @@ static int run_lockstep(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 {
     const int64_t tick = (int64_t)o->cfg.tick_us * 1000LL;
-    int64_t deadline = now_ns() + tick, last_sync = 0;
+    int64_t deadline, last_sync = 0;
     struct timespec ts;
+    while (!g_stop && !co_boot_done(h->co)) { /* the CANopen boot: bounded by its timeouts */
+        uint64_t co_at = co_next_deadline_us(h->co);
+        int64_t until = co_at == UINT64_MAX ? now_ns() + 100000000LL : (int64_t)co_at * 1000LL;
+        if (wait_fd(h->bus.fd, until) < 0 && errno != EINTR) {
+            say("error", "poll failed: %s", strerror(errno));
+            return EXIT_BUS;
+        }
+        if (drain(h, c, 0, 0, rs, &last_sync) < 0)
+            return EXIT_BUS;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+    }
+    if (g_stop)
+        return 0;
+    boot_report(h);
+    deadline = now_ns() + tick;
     while (!g_stop) {
         /* take frames until the deadline, then sleep to it exactly (absolute, no drift) */
         while (!g_stop && now_ns() < deadline) {
@@ -648,9 +825,14 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
         while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, NULL) == EINTR && !g_stop) {
         }
         h->tick_no = (uint64_t)rs->ticks + 1u;
+        co_poll(h->co);
+        if (co_failed(h, o->channel))
+            return EXIT_PEER;
+        before_tick(h, c);
         if (ctrl_tick(c, ctrl_next_counter(c)) < 0)
             say("error", "tick %ld failed", rs->ticks + 1);
         rs->ticks++;
+        after_tick(h, c);
         {
             int64_t late = now_ns() - deadline;
             if (late > rs->max_late_ns)
@@ -670,7 +852,9 @@ static int run_realtime(host_t *h, ctrl_t *c, const opts_t *o, run_stats_t *rs)
 int main(int argc, char **argv)
 {
     static ctrl_t ctrl; /* static storage, as on the target: no heap */
+    static co_master_t co;
     static host_t host;
+    co_node_table_t nodes;
     opts_t o;
     port_t port;
     run_stats_t rs;
@@ -690,17 +874,40 @@ int main(int argc, char **argv)
     port.nv_write = port_nv_write;
     port.nv_read = port_nv_read;
 
+    co_default_nodes(&nodes);
+    {
+        unsigned j;
+        /* units per 1e-4 rad in Q16: N / 10000 * 65536, to nearest */
+        const int64_t q16 = ((int64_t)o.units_per_rad * 65536 + 5000) / 10000;
+        for (j = 0u; j < PROTO_N_SERVOS; j++)
+            if ((o.std_mask >> j) & 1u) {
+                nodes.node[j].profile = CO_PDO_STANDARD;
+                nodes.node[j].pos_per_e4_q16 = (int32_t)(q16 < 1 ? 1 : q16 > (1 << 30) ? (1 << 30) : q16);
+            }
+    }
+    if (co_init(&co, &o.co, &nodes, &port) != CO_OK) {
+        say("error", "CANopen master configuration refused: check --sdo-timeout-ms/--bootup-timeout-ms");
+        return EXIT_USAGE;
+    }
+    host.co = &co;
     rc = ctrl_init(&ctrl, &o.cfg, &port);
     if (rc != CTRL_OK) {
         say("error", "controller configuration refused (code %d): check --joints/--tick-ms/--layout", rc);
         return EXIT_USAGE;
     }
+    host.ctrl = &ctrl;
     if (o.learn && ctrl_command(&ctrl, PROTO_CMD_LEARN, 0u) != CTRL_OK)
         return EXIT_USAGE;
-    if (o.load_slot >= 0 && (ctrl_command(&ctrl, PROTO_CMD_LOAD, (uint8_t)o.load_slot) != CTRL_OK ||
-                             ctrl_command(&ctrl, PROTO_CMD_FREE_RUN, 0u) != CTRL_OK)) {
-        say("error", "cannot load learned parameters from slot %d of %s", o.load_slot, o.nv_dir);
-        return EXIT_USAGE;
+    if (o.load_slot >= 0) {
+        /* checked here first, so a refusal is the one line that says why (and nothing else) */
+        if (load_file(&host, (unsigned)o.load_slot, (uint8_t *)&ctrl.params, (uint32_t)sizeof ctrl.params,
+                      "option --load") != PORT_OK)
+            return EXIT_USAGE;
+        if (ctrl_command(&ctrl, PROTO_CMD_LOAD, (uint8_t)o.load_slot) != CTRL_OK ||
+            ctrl_command(&ctrl, PROTO_CMD_FREE_RUN, 0u) != CTRL_OK) {
+            say("error", "option --load: cannot load learned parameters from slot %d of %s", o.load_slot, o.nv_dir);
+            return EXIT_USAGE;
+        }
     }
     rc = o.bus_kind == HOST_BUS_UDP ? host_bus_open_udp(&host.bus, o.channel, o.udp_port, err, sizeof err)
                                     : host_bus_open_socketcan(&host.bus, o.channel, err, sizeof err);
@@ -721,19 +928,23 @@ int main(int argc, char **argv)
         o.channel, o.bus_kind == HOST_BUS_UDP ? " (loopback, TTL 0)" : "",
         (unsigned)(o.cfg.tick_us / 1000u), (unsigned)o.cfg.n_joints, (unsigned)o.cfg.watchdog_ticks);
     ctrl_boot(&ctrl);
+    (void)co_start(&co); /* NMT reset communication (or, --canopen-boot none, NMT start) */
     memset(&rs, 0, sizeof rs);
     status = o.lockstep ? run_lockstep(&host, &ctrl, &o, &rs) : run_realtime(&host, &ctrl, &o, &rs);
     if (g_stop)
         say("info", "stopped by %s", g_stop == SIGINT ? "SIGINT" : "SIGTERM");
     say("info",
         "summary: ticks=%ld rx=%lu malformed=%lu lost=%lu duplicate=%lu foreign=%lu emcy_rx=%lu "
-        "tx_errors=%lu watchdog_trips=%lu commands=%lu commands_failed=%lu overruns=%llu "
+        "tx_errors=%lu watchdog_trips=%lu commands=%lu commands_failed=%lu refused_state=%lu "
+        "refused_unlearned=%lu refused_stale=%lu refused_arg=%lu refused_queue=%lu overruns=%llu "
         "max_late_us=%lld wire_errors=%lu own_dropped=%lu",
         rs.ticks, (unsigned long)ctrl.n.rx_frames, (unsigned long)ctrl.n.rx_malformed,
         (unsigned long)ctrl.n.rx_lost, (unsigned long)ctrl.n.rx_duplicate,
         (unsigned long)ctrl.n.rx_foreign, (unsigned long)ctrl.n.emcy_rx,
         (unsigned long)ctrl.n.tx_errors, (unsigned long)ctrl.n.watchdog_trips,
         (unsigned long)ctrl.n.commands, (unsigned long)ctrl.n.commands_failed,
+        (unsigned long)ctrl.n.refused[0], (unsigned long)ctrl.n.refused[1], (unsigned long)ctrl.n.refused[2],
+        (unsigned long)ctrl.n.refused[3], (unsigned long)ctrl.n.refused[4],
         (unsigned long long)rs.overruns, (long long)(rs.max_late_ns / 1000),
         (unsigned long)host.bus.wire_errors, (unsigned long)host.bus.own_dropped);
     host_bus_close(&host.bus);
