@@ -78,7 +78,7 @@ def test_good_metadata_comes_back_as_numbers() -> None:
     tch = read_teacher(WALK6)
     post = metadata.posture(tch)
     assert post["laj1"] == pytest.approx(_json("posture")["laj1"]) and set(post) == set(_json("posture"))
-    assert metadata.servo_kp(tch) == _json("open_loop")["servo_kp"] == 50.0
+    assert metadata.servo_kp(tch) == _json("open_loop")["servo_kp"] == 40.0   # the bridge's gain: walk6 is tuned in the server's loop
     assert metadata.ramp_s(tch, 7.0) == _json("open_loop")["ramp_s"] == 1.0
     hr = metadata.heading_reflex(tch)
     assert (hr.gain, hr.gain_i, hr.u_max) == (0.5, 0.5, 0.1)

@@ -26,13 +26,13 @@ def run(mod: str, *args: str, timeout: float = 120) -> subprocess.CompletedProce
     return subprocess.run([PY, "-m", mod, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 
-def world_for(tch):  # noqa: ANN001, ANN201 - Teacher -> sim.world.World
+def world_for(tch, **override):  # noqa: ANN001, ANN003, ANN201 - Teacher -> sim.world.World
     """The simulator as the teacher's figures were measured: its servo loop (open_loop: agent_loop,
-    servo_kp, servo_predict; teachers.walk_eval.loop_of)."""
+    servo_kp, servo_predict; teachers.walk_eval.loop_of), with `override` on top."""
     from sim.options import WorldOptions
     from sim.world import World
     from teachers.walk_eval import loop_of
-    return World(WorldOptions(**loop_of(json.loads(tch.metadata["open_loop"]))))
+    return World(WorldOptions(**{**loop_of(json.loads(tch.metadata["open_loop"])), **override}))
 
 
 
@@ -113,10 +113,12 @@ def test_committed_teacher_joints_move_within_the_motor_limit(params: Path) -> N
     """A teacher is servo targets: they may ask for more than the motor's 6.1395 rad/s (the fast
     gaits do); the joints of the simulated robot playing it do not move faster than that (0.1 %
     for ODE's velocity motor) unless the motor is at its torque limit and the ground drives the
-    joint (an ankle at touch-down)."""
+    joint (an ankle at touch-down). In the in-step loop at the teacher's gain: there dq is the hinge's
+    own rate; the server loop reports what the bridge sees, the difference of two printed angles over
+    20 ms, which runs up to 5 % above the rate at the end of the step (a joint that just decelerated)."""
     from teachers.walk_eval import StartCondition, start_walk, teacher_targets
     tch = read_teacher(params.with_suffix(".csv"))
-    w = world_for(tch)
+    w = world_for(tch, agent_loop="in-step")
     _, _, n, q, _ = start_walk(w, teacher_targets(tch, w.joint_names), 4.0, StartCondition(), 0.5)
     legs = [w.joint_names.index(j) for j in tch.joints]
     fmax = np.array([w.hinge(j)["params"]["FMax"] for j in tch.joints])
