@@ -91,7 +91,7 @@ def test_a_short_walk_truth_and_estimate(tmp_path: Path) -> None:
     # placed where asked: the lane start for heading 0 (x = -12.5, y = 0), upright, no referee
     assert tr["start"][0] == pytest.approx(-12.5, abs=0.02) and tr["start"][1] == pytest.approx(0.0, abs=0.02)
     assert abs(tr["start"][2]) < 0.5 and tr["referee_moves"] == [] and not tr["fell"]
-    assert tr["distance_m"] > 1.5                       # it walks (walk6 on the server: ~0.65 m/s)
+    assert tr["distance_m"] > 3.5                       # it walks (walk6 on the server: ~1.03 m/s, 1 s of it the blend-in)
     assert s["distance_m"] == pytest.approx(tr["distance_m"], abs=1e-6)    # the summary's distance is the truth
     assert abs(err["distance_pct"]) < 8.0 and abs(err["lateral_m"]) < 0.15 and abs(err["heading_deg"]) < 5.0
     assert est["fell"] is False
