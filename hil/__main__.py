@@ -119,13 +119,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="send CTRL_CMD NAME (learn, stop, free_run, store, load, resume, hold) with ARG "
                         "(default 0) just before SYNC TICK, as an operator or a forged frame would (lockstep; "
                         "repeatable; the controller checks it against its state: firmware/app/README.md)")
-    from hil import demo   # learn over the HIL, hand over, walk 25 m on the CPG (hil/demo.py)
+    from hil import demo, demo_cli   # learn over the HIL, hand over, walk 25 m on the CPG (hil/demo.py)
     d = sub.add_parser("demo", help="learn a teacher over the HIL, hand over to the CPG, walk 25 m",
                        description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    demo.add_arguments(d)
+    demo_cli.add_arguments(d)
     acc = sub.add_parser("acceptance", help="walk the stored learned CPG from N start conditions (hil demo --starts)",
                          description=demo.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    demo.add_arguments(acc, acceptance=True)
+    demo_cli.add_arguments(acc, acceptance=True)
     return ap
 
 
@@ -147,8 +147,8 @@ def main(argv: list[str] | None = None) -> int:
 
 def _main(a: argparse.Namespace) -> int:
     if a.cmd in ("demo", "acceptance"):
-        from hil import demo
-        return demo.main(a, acceptance=a.cmd == "acceptance")
+        from hil import demo_cli
+        return demo_cli.main(a, acceptance=a.cmd == "acceptance")
     if not 0 < a.seconds <= 86400:
         print(f"hil: error: --seconds must be in (0, 86400], got {a.seconds}", file=sys.stderr)
         return 2
