@@ -32,6 +32,9 @@ from sim.bus.nodes import BusNodes
 from sim.bus.protocol import REPO_ROOT, Protocol
 from sim.bus.slaved import SlavedDriver
 from sim.bus.transport import open_bus
+from sim.record import Recorder
+from sim.rollout import outcome
+from sim.world import SimulationError, World
 
 DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmware's default CPG joints
 # the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
@@ -202,86 +205,16 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
 
 def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
-    from sim.record import Recorder
-    from sim.rollout import outcome
-    from sim.world import SimulationError, World
-
-    if cfg.seconds <= 0 or cfg.seconds > 24 * 3600:
-        raise ValueError(f"--seconds must be in (0, 86400], got {cfg.seconds}")
-    if cfg.sim not in SIMS:
-        raise ValueError(f"--sim must be one of {', '.join(SIMS)}, got {cfg.sim!r}")
-    n_ticks = int(round(cfg.seconds / cfg.tick_s))
-    proto = Protocol()
-    choice: BusChoice = pick_bus(cfg.bus, cfg.port, cfg.group)
-    teacher, teacher_src = (None, None)
-    if cfg.scenario in ("play", "learn", "free"):
-        teacher, teacher_src = _teacher(cfg)
-    joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
-    out = cfg.out
-    out.mkdir(parents=True, exist_ok=True)
-    set_aside = outputs.set_aside(out, RUN_OUTPUTS)   # the earlier run's outputs -> out/previous/
-    nv_dir = cfg.nv_dir or (out / "nv")
-    nv_dir.mkdir(parents=True, exist_ok=True)
-    blend = _blend_s(cfg, teacher)
-    stand: dict[str, float] = {}
-    if blend > 0 and teacher is not None:
-        # settle standing (the teacher's constant columns held, every other joint 0) and blend into
-        # the gait: a gait's first posture need not stand (walk6's tipped the robot back 20 deg on the server)
-        col = teacher.looped.at(np.arange(0.0, float(teacher.looped.teacher.period), cfg.tick_s))  # type: ignore[attr-defined]
-        stand = {j: float(col[0, i]) for i, j in enumerate(teacher.joints) if float(np.ptp(col[:, i])) < 1e-9}
-        teacher = TeacherSource(teacher.looped, teacher.joints)
-        teacher = _BlendedTeacher(teacher, stand, blend)  # type: ignore[assignment]
-    scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
-                    store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
-                    store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
-                    tick_s=cfg.tick_s)
-
-    launched = None
-    if cfg.sim == "simspark" and cfg.server_launch:
-        from sim.simspark.server import RcssServer, find_install
-        launched = RcssServer(find_install(), agent_port=cfg.server_port,
-                              monitor_port=cfg.server_monitor_port or 3200).start()
-    try:
-        world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
-        proto.check_joint_order(world.joint_names)
-        posture = np.zeros(world.n_joints)
-        if cfg.start_posture is not None:
-            for j, v in cfg.start_posture.items():
-                posture[world.model.joint_index(j)] = v
-        elif blend > 0:                   # settle standing; the teacher blends in from there
-            for j, v in stand.items():
-                posture[world.model.joint_index(j)] = v
-        elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
-            for j, v in scen.teacher.at(0.0).items():
-                posture[world.model.joint_index(j)] = v
-        heading = cfg.server_start[2] if (cfg.sim == "simspark" and cfg.server_start is not None) else cfg.heading_deg
-        world.reset(heading_deg=heading, settle_s=cfg.settle_s, targets=posture)
-    except BaseException:
-        if launched is not None:
-            launched.close()
-        raise
+    """The run in its pieces: _plan, _start_world, _firmware_args, _open_bus_and_log, the tick loop
+    (_lockstep_loop or _realtime_loop), the clean-up (here: every exit path), _summary, _write_outputs."""
+    plan = _plan(cfg)
+    n_ticks, proto, choice, joints, out, scen = plan.n_ticks, plan.proto, plan.choice, plan.joints, plan.out, plan.scen
+    world, launched = _start_world(cfg, plan)
     rec = Recorder()
     world.record(rec)
-
-    fw_args = ["--bus", choice.kind, "--channel", choice.channel, *([] if cfg.realtime else ["--lockstep"]),
-               "--ticks", str(n_ticks),
-               "--peer-timeout-ms", str(int(cfg.peer_timeout_s * 1000)),
-               "--connect-timeout-ms", str(int(cfg.connect_timeout_s * 1000)),
-               "--tick-ms", str(int(round(cfg.tick_s * 1000))), "--nv-dir", str(nv_dir)]
-    if choice.kind == "udp":
-        fw_args += ["--port", str(choice.port)]
-    if joints != DEFAULT_JOINTS:
-        fw_args += ["--joints", ",".join(joints)]
-        if "rlj3" in joints:
-            fw_args += ["--rhythm", "rlj3"]
-    if cfg.scenario == "free" and cfg.fw_load is not False:
-        fw_args += ["--load", str(cfg.load_slot)]
-    fw_args += ["--canopen-boot", cfg.canopen_boot]
-    fw_args += list(cfg.fw_args)
-
-    log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
-    bus = open_bus(choice.kind, choice.channel, choice.port)   # before the firmware: we see its boot-up
-    log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    fw_args = _firmware_args(cfg, choice, n_ticks, joints, plan.nv_dir)
+    bus, log = _open_bus_and_log(cfg, choice, out)
+    live = _Live()
     fw: Optional[Firmware] = None
     trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
     error: Optional[str] = None
@@ -289,7 +222,6 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     wall_run = 0.0
     t_fault: Optional[float] = None
     detect_ms: Optional[float] = None
-    drv: Any = None
     t_run: Optional[float] = None
     stopped_early = False
     interrupted: Optional[int] = None
@@ -314,59 +246,11 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
 
         try:
             if cfg.realtime:
-                sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
-                                    peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
-                drv = sdrv
-                sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                    sdrv.peer_alive = fw.alive_problem
-                t_run = time.perf_counter()
-                sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
-
-                def rt_extra(k: int, echo: int, t: float) -> list:
-                    sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
-                    return scen.extra(k, echo, t)
-
-                def rt_tick(info: dict) -> None:
-                    nonlocal t_fault
-                    signals.check()   # a signal ends the run here, between two whole ticks
-                    st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
-                    a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
-                    sp = nodes.setpoints
-                    record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
-                    if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)
-                        t_fault = time.perf_counter()
-
-                sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
+                _realtime_loop(cfg, plan, world, bus, log, nodes, cpg_nodes, fw_args, record, live)
             else:
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
-                ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
-                                      peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                      peer_alive=fw.alive_problem if fw is not None else None,
-                                      canopen_boot=cfg.canopen_boot != "none")
-                drv = ldrv
-                ldrv.connect()
-                t_run = time.perf_counter()
-                for k in range(1, n_ticks + 1):
-                    signals.check()   # a signal ends the run here, between two whole ticks
-                    if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
-                        t_fault = time.perf_counter()
-                    if cfg.before_tick is not None:
-                        cfg.before_tick(k, world)
-                    sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
-                    a = ldrv.tick(scen.extra if cfg.extra is None
-                                  else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
-                    record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
-                    if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
-                        stopped_early = True
-                        break
-                ldrv.flush()
+                _lockstep_loop(cfg, plan, world, bus, log, nodes, cpg_nodes, fw_args, record, live)
         finally:
+            fw, t_run, t_fault, stopped_early = live.fw, live.t_run, live.t_fault, live.stopped_early
             bar.close()
             if t_run is not None:
                 wall_run = time.perf_counter() - t_run
@@ -403,6 +287,216 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     wall = time.perf_counter() - wall0
 
     r = outcome(world)
+    summary = _summary(cfg, plan, world, r, log, live, fw_args, fw_rc, error, interrupted, detect_ms, wall, wall_run)
+    lines = _write_outputs(cfg, out, rec, trace, joints, r, log_path, summary, wall_run)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What a run is, worked out from its RunConfig before anything starts."""
+    n_ticks: int
+    proto: Protocol
+    choice: BusChoice
+    teacher_src: Optional[str]        # where the teacher came from (summary.json)
+    joints: tuple[str, ...]           # the CPG joints
+    out: Path
+    set_aside: list[str]              # the earlier run's outputs moved to out/previous/
+    nv_dir: Path
+    blend: float                      # s: settle standing, blend into the teacher over this (0: no blend)
+    stand: dict[str, float]           # the standing posture the blend starts from
+    scen: Scenario
+
+
+@dataclasses.dataclass
+class _Live:
+    """What a tick loop leaves behind, written also when it raises: the clean-up stops the firmware,
+    the summary reports the driver's counters, the fault injection and an early stop."""
+    fw: Optional[Firmware] = None
+    drv: Any = None
+    t_run: Optional[float] = None     # perf_counter() at the first tick
+    t_fault: Optional[float] = None   # perf_counter() when the fault was injected
+    stopped_early: bool = False
+
+
+def _plan(cfg: RunConfig) -> _Plan:
+    """The options checked, the bus chosen, the teacher and the scenario; the output folder ready."""
+    if cfg.seconds <= 0 or cfg.seconds > 24 * 3600:
+        raise ValueError(f"--seconds must be in (0, 86400], got {cfg.seconds}")
+    if cfg.sim not in SIMS:
+        raise ValueError(f"--sim must be one of {', '.join(SIMS)}, got {cfg.sim!r}")
+    n_ticks = int(round(cfg.seconds / cfg.tick_s))
+    proto = Protocol()
+    choice: BusChoice = pick_bus(cfg.bus, cfg.port, cfg.group)
+    teacher, teacher_src = (None, None)
+    if cfg.scenario in ("play", "learn", "free"):
+        teacher, teacher_src = _teacher(cfg)
+    joints = tuple(teacher.joints) if teacher is not None else DEFAULT_JOINTS
+    out = cfg.out
+    out.mkdir(parents=True, exist_ok=True)
+    set_aside = outputs.set_aside(out, RUN_OUTPUTS)   # the earlier run's outputs -> out/previous/
+    nv_dir = cfg.nv_dir or (out / "nv")
+    nv_dir.mkdir(parents=True, exist_ok=True)
+    blend = _blend_s(cfg, teacher)
+    stand: dict[str, float] = {}
+    if blend > 0 and teacher is not None:
+        # settle standing (the teacher's constant columns held, every other joint 0) and blend into
+        # the gait: a gait's first posture need not stand (walk6's tipped the robot back 20 deg on the server)
+        col = teacher.looped.at(np.arange(0.0, float(teacher.looped.teacher.period), cfg.tick_s))  # type: ignore[attr-defined]
+        stand = {j: float(col[0, i]) for i, j in enumerate(teacher.joints) if float(np.ptp(col[:, i])) < 1e-9}
+        teacher = TeacherSource(teacher.looped, teacher.joints)
+        teacher = _BlendedTeacher(teacher, stand, blend)  # type: ignore[assignment]
+    scen = Scenario(cfg.scenario, proto, teacher=teacher if cfg.scenario in ("play", "learn") else None,
+                    store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
+                    store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
+                    tick_s=cfg.tick_s)
+    return _Plan(n_ticks, proto, choice, teacher_src, joints, out, set_aside, nv_dir, blend, stand, scen)
+
+
+def _start_world(cfg: RunConfig, plan: _Plan) -> tuple[Any, Any]:
+    """The simulator (ours, or rcssserver3d, launched for this run with server_launch), the robot
+    settled in its start posture. Returns (world, the launched server or None)."""
+    proto, blend, stand, scen = plan.proto, plan.blend, plan.stand, plan.scen
+    launched = None
+    if cfg.sim == "simspark" and cfg.server_launch:
+        from sim.simspark.server import RcssServer, find_install
+        launched = RcssServer(find_install(), agent_port=cfg.server_port,
+                              monitor_port=cfg.server_monitor_port or 3200).start()
+    try:
+        world = World(cfg.world_options) if cfg.sim == "ode" else _server_world(cfg)
+        proto.check_joint_order(world.joint_names)
+        posture = np.zeros(world.n_joints)
+        if cfg.start_posture is not None:
+            for j, v in cfg.start_posture.items():
+                posture[world.model.joint_index(j)] = v
+        elif blend > 0:                   # settle standing; the teacher blends in from there
+            for j, v in stand.items():
+                posture[world.model.joint_index(j)] = v
+        elif scen.teacher is not None:   # settle in the teacher's first posture: no jump at tick 1
+            for j, v in scen.teacher.at(0.0).items():
+                posture[world.model.joint_index(j)] = v
+        heading = cfg.server_start[2] if (cfg.sim == "simspark" and cfg.server_start is not None) else cfg.heading_deg
+        world.reset(heading_deg=heading, settle_s=cfg.settle_s, targets=posture)
+    except BaseException:
+        if launched is not None:
+            launched.close()
+        raise
+    return world, launched
+
+
+def _firmware_args(cfg: RunConfig, choice: BusChoice, n_ticks: int, joints: tuple[str, ...], nv_dir: Path) -> list[str]:
+    """cpgwalk-fw's command line for this run (firmware/port/host/README.md)."""
+    fw_args = ["--bus", choice.kind, "--channel", choice.channel, *([] if cfg.realtime else ["--lockstep"]),
+               "--ticks", str(n_ticks),
+               "--peer-timeout-ms", str(int(cfg.peer_timeout_s * 1000)),
+               "--connect-timeout-ms", str(int(cfg.connect_timeout_s * 1000)),
+               "--tick-ms", str(int(round(cfg.tick_s * 1000))), "--nv-dir", str(nv_dir)]
+    if choice.kind == "udp":
+        fw_args += ["--port", str(choice.port)]
+    if joints != DEFAULT_JOINTS:
+        fw_args += ["--joints", ",".join(joints)]
+        if "rlj3" in joints:
+            fw_args += ["--rhythm", "rlj3"]
+    if cfg.scenario == "free" and cfg.fw_load is not False:
+        fw_args += ["--load", str(cfg.load_slot)]
+    fw_args += ["--canopen-boot", cfg.canopen_boot]
+    fw_args += list(cfg.fw_args)
+    return fw_args
+
+
+def _open_bus_and_log(cfg: RunConfig, choice: BusChoice, out: Path) -> tuple[Any, BusLog]:
+    """The bus (opened before the firmware starts: we see its boot-up) and its log."""
+    log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
+    bus = open_bus(choice.kind, choice.channel, choice.port)   # before the firmware: we see its boot-up
+    log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    return bus, log
+
+
+def _realtime_loop(cfg: RunConfig, plan: _Plan, world: Any, bus: Any, log: BusLog, nodes: BusNodes,
+                   cpg_nodes: list[int], fw_args: list[str], record: Callable[..., None], live: _Live) -> None:
+    """--realtime: the firmware produces SYNC on its own clock, the simulated drives answer each."""
+    proto, scen, n_ticks, out = plan.proto, plan.scen, plan.n_ticks, plan.out
+    fw: Optional[Firmware] = None
+    drv: Any = None
+    t_run: Optional[float] = None
+    t_fault: Optional[float] = None
+    try:
+        sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
+                            peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
+        drv = sdrv
+        sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
+        if not cfg.external_controller:
+            fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+            sdrv.peer_alive = fw.alive_problem
+        t_run = time.perf_counter()
+        sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
+
+        def rt_extra(k: int, echo: int, t: float) -> list:
+            sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
+            return scen.extra(k, echo, t)
+
+        def rt_tick(info: dict) -> None:
+            nonlocal t_fault
+            signals.check()   # a signal ends the run here, between two whole ticks
+            st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
+            a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
+            sp = nodes.setpoints
+            record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
+            if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
+                os.kill(fw.pid, cfg.kill_signal)
+                t_fault = time.perf_counter()
+
+        sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
+    finally:
+        live.fw, live.drv, live.t_run, live.t_fault = fw, drv, t_run, t_fault
+
+
+def _lockstep_loop(cfg: RunConfig, plan: _Plan, world: Any, bus: Any, log: BusLog, nodes: BusNodes,
+                   cpg_nodes: list[int], fw_args: list[str], record: Callable[..., None], live: _Live) -> None:
+    """Lockstep: simulated time advances only when the controller's tick is done."""
+    proto, scen, n_ticks, out = plan.proto, plan.scen, plan.n_ticks, plan.out
+    fw: Optional[Firmware] = None
+    drv: Any = None
+    t_run: Optional[float] = None
+    t_fault: Optional[float] = None
+    stopped_early = False
+    try:
+        if not cfg.external_controller:
+            fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+        plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
+        ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                              peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
+                              peer_alive=fw.alive_problem if fw is not None else None,
+                              canopen_boot=cfg.canopen_boot != "none")
+        drv = ldrv
+        ldrv.connect()
+        t_run = time.perf_counter()
+        for k in range(1, n_ticks + 1):
+            signals.check()   # a signal ends the run here, between two whole ticks
+            if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
+                os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
+                t_fault = time.perf_counter()
+            if cfg.before_tick is not None:
+                cfg.before_tick(k, world)
+            sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
+            a = ldrv.tick(scen.extra if cfg.extra is None
+                          else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
+            record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+            if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
+                stopped_early = True
+                break
+        ldrv.flush()
+    finally:
+        live.fw, live.drv, live.t_run, live.t_fault, live.stopped_early = fw, drv, t_run, t_fault, stopped_early
+
+
+def _summary(cfg: RunConfig, plan: _Plan, world: Any, r: Any, log: BusLog, live: _Live, fw_args: list[str],
+             fw_rc: Optional[int], error: Optional[str], interrupted: Optional[int], detect_ms: Optional[float],
+             wall: float, wall_run: float) -> dict[str, Any]:
+    """summary.json of the run."""
+    choice, joints, n_ticks, proto, scen = plan.choice, plan.joints, plan.n_ticks, plan.proto, plan.scen
+    set_aside, teacher_src = plan.set_aside, plan.teacher_src
+    fw, drv, t_fault, stopped_early = live.fw, live.drv, live.t_fault, live.stopped_early
     st = drv.stats if drv is not None else None
     if st is not None and cfg.realtime:
         st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
@@ -453,7 +547,12 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     if fw is not None:
         summary["firmware_summary"] = fw.summary()
         summary["firmware_pid"] = fw.pid
+    return summary
 
+
+def _write_outputs(cfg: RunConfig, out: Path, rec: Recorder, trace: list, joints: tuple[str, ...], r: Any,
+                   log_path: Optional[Path], summary: dict[str, Any], wall_run: float) -> list[str]:
+    """run.npz, the pictures and summary.json beside the committed bus log; returns the summary lines."""
     written: list[Path] = []
     if log_path is not None:
         written.append(log_path)
@@ -466,4 +565,4 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)
+    return lines
