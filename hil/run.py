@@ -206,7 +206,7 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
 def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
     """The run in its pieces: _plan, _start_world, _firmware_args, _open_bus_and_log, the tick loop
-    (_lockstep_loop or _realtime_loop), the clean-up (here: every exit path), _summary, _write_outputs."""
+    (_lockstep_loop or _realtime_loop), _clean_up (on every exit path), _summary, _write_outputs."""
     plan = _plan(cfg)
     n_ticks, proto, choice, joints, out, scen = plan.n_ticks, plan.proto, plan.choice, plan.joints, plan.out, plan.scen
     world, launched = _start_world(cfg, plan)
@@ -267,17 +267,7 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         log.abort()   # an unexpected error: no temporary log stays behind
         raise
     finally:
-        fw_rc = None
-        if fw is not None:
-            if error is None and not stopped_early:
-                fw.wait(2.0)       # it exits by itself after --ticks
-            fw_rc = fw.stop()
-        bus.shutdown()
-        world.record(None)
-        if cfg.sim != "ode":
-            world.close()
-        if launched is not None:
-            launched.close()
+        fw_rc = _clean_up(cfg, fw, bus, world, launched, error, stopped_early)
     if error is not None and interrupted is None and signals.pending() is not None:
         # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
         # seen to go before the signal was raised here: the run was interrupted all the same
@@ -488,6 +478,24 @@ def _lockstep_loop(cfg: RunConfig, plan: _Plan, world: Any, bus: Any, log: BusLo
         ldrv.flush()
     finally:
         live.fw, live.drv, live.t_run, live.t_fault, live.stopped_early = fw, drv, t_run, t_fault, stopped_early
+
+
+def _clean_up(cfg: RunConfig, fw: Optional[Firmware], bus: Any, world: Any, launched: Any, error: Optional[str],
+              stopped_early: bool) -> Optional[int]:
+    """Every exit path of a run: the firmware ended by its PID (after its own end when it ran all its
+    ticks), the bus closed, the recording stopped, the server closed. Returns the firmware's status."""
+    fw_rc = None
+    if fw is not None:
+        if error is None and not stopped_early:
+            fw.wait(2.0)       # it exits by itself after --ticks
+        fw_rc = fw.stop()
+    bus.shutdown()
+    world.record(None)
+    if cfg.sim != "ode":
+        world.close()
+    if launched is not None:
+        launched.close()
+    return fw_rc
 
 
 def _summary(cfg: RunConfig, plan: _Plan, world: Any, r: Any, log: BusLog, live: _Live, fw_args: list[str],
