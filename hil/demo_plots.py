@@ -27,7 +27,7 @@ def walk_fig3(walk_log: Path, tch: Any, t_store: float, t_cpg: float, joints: Se
     """fig 3 of the walk: teacher against the CPG's servo targets (bus log) from the instant t_cpg
     the CPG took over, the teacher taken at the phase the stored parameters continue from
     (t_store at t_cpg). Returns the per-joint RMS (% of amplitude; None: a held joint)."""
-    from teachers.plots import plot_fig3
+    from teachers.plots import plot_fig3   # imports matplotlib: here, not at start-up (module docstring)
     bt = read_bus_log(walk_log)
     cols = [bt.col(j) for j in joints]
     out = bt.targets[:, cols]
@@ -53,7 +53,7 @@ def walk_fig3(walk_log: Path, tch: Any, t_store: float, t_cpg: float, joints: Se
 def handover_plot(L: Learned, joints: Sequence[str], path: Path) -> None:
     """Per joint, the servo targets on the bus against the teacher around the two steps of the
     handover: the blend (targets leave the teacher for the CPG's readouts) and F = 0."""
-    import matplotlib
+    import matplotlib   # here, not at start-up: seconds to import (module docstring)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     bt, h = L.bus, L.handover
@@ -84,7 +84,7 @@ def handover_plot(L: Learned, joints: Sequence[str], path: Path) -> None:
 
 
 def acceptance_plot(walks: list[Walk], path: Path, max_drift: float = MAX_DRIFT_M) -> None:
-    import matplotlib
+    import matplotlib   # here, not at start-up: seconds to import (module docstring)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(9, 4.5))
