@@ -22,8 +22,6 @@ from typing import Any, Callable, Optional
 
 import numpy as np
 
-from sim.base import atomic
-from sim.base.robot import SIMSPARK_CYCLE_S, TICK_S
 from hil import outputs, signals
 from hil.busselect import BusChoice, pick_bus
 from hil.firmware import FW_BIN, Firmware
@@ -32,13 +30,16 @@ from hil.scenario import Scenario, TeacherSource
 from sim.bus.buslog import BusLog
 from sim.bus.lockstep import LockstepDriver, LockstepError, TickAnswer
 from sim.bus.nodes import BusNodes
+from sim.base import atomic
+from sim.base.robot import SIMSPARK_CYCLE_S, TICK_S
 from sim.bus.protocol import Protocol
 from sim.bus.slaved import SlavedDriver
 from sim.bus.transport import open_bus
+from sim.record import Recorder
+from sim.rollout import outcome
+from sim.world import SimulationError, World
 
 DEFAULT_JOINTS = ("rlj3", "rlj4", "rlj5", "llj3", "llj4", "llj5")   # the firmware's default CPG joints
-# the simulator's open-loop example gait (it walks: 4.6 m in 10 s); the synthetic teacher of
-# teachers.make_synthetic is the fallback (a crouched shape this robot does not stand in)
 # what a run writes into its folder (the firmware's store, <out>/nv, is not a run output: it keeps
 # learned parameters from run to run, as a controller's flash would)
 RUN_OUTPUTS = ("bus.log", "bus.log.failed", "run.npz", "summary.json", "firmware.log",
@@ -202,10 +203,119 @@ def run_hil(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]] = No
 
 
 def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> RunResult:
-    from sim.record import Recorder
-    from sim.rollout import outcome
-    from sim.world import SimulationError, World
+    """The run in its pieces: _plan, _start_world, _firmware_args, _open_bus_and_log, the tick loop
+    (_lockstep_loop or _realtime_loop), _clean_up (on every exit path), _summary, _write_outputs."""
+    plan = _plan(cfg)
+    n_ticks, proto, choice, joints, out, scen = plan.n_ticks, plan.proto, plan.choice, plan.joints, plan.out, plan.scen
+    world, launched = _start_world(cfg, plan)
+    rec = Recorder()
+    world.record(rec)
+    fw_args = _firmware_args(cfg, choice, n_ticks, joints, plan.nv_dir)
+    bus, log = _open_bus_and_log(cfg, choice, out)
+    live = _Live()
+    fw: Optional[Firmware] = None
+    trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
+    error: Optional[str] = None
+    wall0 = time.perf_counter()
+    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    wall_run = 0.0
+    cpu_run = 0.0            # this process's CPU time over the tick loop (a loaded machine inflates wall time only)
+    t_fault: Optional[float] = None
+    detect_ms: Optional[float] = None
+    t_run: Optional[float] = None
+    stopped_early = False
+    interrupted: Optional[int] = None
+    try:
+        if cfg.canopen_boot not in ("full", "enable", "none"):
+            raise ValueError(f"canopen_boot must be full, enable or none, got {cfg.canopen_boot!r}")
+        # none: the drives were left configured, enabled and started (no boot-up: that would say they reset)
+        nodes = BusNodes(proto, tick_s=cfg.tick_s, preconfigured=cfg.canopen_boot == "none",
+                         running=cfg.canopen_boot == "none", stored_csp=cfg.canopen_boot == "enable")
+        cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
+        from tqdm import tqdm
+        bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
+                   disable=not (cfg.progress and sys.stderr.isatty()))
 
+        def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
+            st = a.status
+            trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
+                          [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
+            scen.on_tick(a)
+            if on_tick is not None:
+                on_tick(a)
+            bar.update(1)
+
+        try:
+            if cfg.realtime:
+                _realtime_loop(cfg, plan, world, bus, log, nodes, cpg_nodes, fw_args, record, live)
+            else:
+                _lockstep_loop(cfg, plan, world, bus, log, nodes, cpg_nodes, fw_args, record, live)
+        finally:
+            fw, t_run, t_fault, stopped_early = live.fw, live.t_run, live.t_fault, live.stopped_early
+            bar.close()
+            if t_run is not None:
+                wall_run = time.perf_counter() - t_run
+                if live.cpu0 is not None:
+                    cpu_run = time.process_time() - live.cpu0
+    except LockstepError as exc:   # PeerLost, BusConflict
+        error = str(exc)
+        if t_fault is not None:
+            detect_ms = (time.perf_counter() - t_fault) * 1000.0
+    except SimulationError as exc:
+        error = f"simulation failed: {exc}"
+    except KeyboardInterrupt as exc:   # Ctrl-C, or SIGTERM / SIGHUP under hil.signals.handled()
+        interrupted = signals.signum_of(exc)
+        error = f"interrupted by {signals.signal_name(interrupted)}"
+    except BaseException:
+        log.abort()   # an unexpected error: no temporary log stays behind
+        raise
+    finally:
+        fw_rc = _clean_up(cfg, fw, bus, world, launched, error, stopped_early)
+    if error is not None and interrupted is None and signals.pending() is not None:
+        # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
+        # seen to go before the signal was raised here: the run was interrupted all the same
+        interrupted = signals.pending()
+        error = f"interrupted by {signals.signal_name(interrupted)} ({error})"
+    log_path = log.commit() if error is None else log.abort()
+    wall = time.perf_counter() - wall0
+
+    r = outcome(world)
+    summary = _summary(cfg, plan, world, r, log, live, fw_args, fw_rc, error, interrupted, detect_ms, wall, wall_run,
+                       cpu_run, ch0)
+    lines = _write_outputs(cfg, out, rec, trace, joints, r, log_path, summary, wall_run)
+    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)
+
+
+@dataclasses.dataclass
+class _Plan:
+    """What a run is, worked out from its RunConfig before anything starts."""
+    n_ticks: int
+    proto: Protocol
+    choice: BusChoice
+    teacher_src: Optional[str]        # where the teacher came from (summary.json)
+    joints: tuple[str, ...]           # the CPG joints
+    out: Path
+    set_aside: list[str]              # the earlier run's outputs moved to out/previous/
+    nv_dir: Path
+    blend: float                      # s: settle standing, blend into the teacher over this (0: no blend)
+    stand: dict[str, float]           # the standing posture the blend starts from
+    scen: Scenario
+
+
+@dataclasses.dataclass
+class _Live:
+    """What a tick loop leaves behind, written also when it raises: the clean-up stops the firmware,
+    the summary reports the driver's counters, the fault injection and an early stop."""
+    fw: Optional[Firmware] = None
+    drv: Any = None
+    t_run: Optional[float] = None     # perf_counter() at the first tick
+    cpu0: Optional[float] = None      # process_time() at the first tick (lockstep)
+    t_fault: Optional[float] = None   # perf_counter() when the fault was injected
+    stopped_early: bool = False
+
+
+def _plan(cfg: RunConfig) -> _Plan:
+    """The options checked, the bus chosen, the teacher and the scenario; the output folder ready."""
     if cfg.seconds <= 0 or cfg.seconds > 24 * 3600:
         raise ValueError(f"--seconds must be in (0, 86400], got {cfg.seconds}")
     if cfg.sim not in SIMS:
@@ -235,7 +345,13 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
                     store_slot=cfg.store_slot if cfg.scenario == "learn" else None, store_phase=cfg.store_phase,
                     store_period=float(teacher.looped.teacher.period) if (teacher is not None and cfg.store_phase is not None) else 0.0,
                     tick_s=cfg.tick_s)
+    return _Plan(n_ticks, proto, choice, teacher_src, joints, out, set_aside, nv_dir, blend, stand, scen)
 
+
+def _start_world(cfg: RunConfig, plan: _Plan) -> tuple[Any, Any]:
+    """The simulator (ours, or rcssserver3d, launched for this run with server_launch), the robot
+    settled in its start posture. Returns (world, the launched server or None)."""
+    proto, blend, stand, scen = plan.proto, plan.blend, plan.stand, plan.scen
     launched = None
     if cfg.sim == "simspark" and cfg.server_launch:
         from sim.simspark.server import RcssServer, find_install
@@ -261,9 +377,11 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         if launched is not None:
             launched.close()
         raise
-    rec = Recorder()
-    world.record(rec)
+    return world, launched
 
+
+def _firmware_args(cfg: RunConfig, choice: BusChoice, n_ticks: int, joints: tuple[str, ...], nv_dir: Path) -> list[str]:
+    """cpgwalk-fw's command line for this run (firmware/port/host/README.md)."""
     fw_args = ["--bus", choice.kind, "--channel", choice.channel, *([] if cfg.realtime else ["--lockstep"]),
                "--ticks", str(n_ticks),
                "--peer-timeout-ms", str(int(cfg.peer_timeout_s * 1000)),
@@ -289,137 +407,121 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     fw_args += ["--sdo-timeout-ms", str(min(10000, max(100, peer_ms))),
                 "--bootup-timeout-ms", str(min(10000, max(1000, peer_ms)))]
     fw_args += list(cfg.fw_args)
+    return fw_args
 
+
+def _open_bus_and_log(cfg: RunConfig, choice: BusChoice, out: Path) -> tuple[Any, BusLog]:
+    """The bus (opened before the firmware starts: we see its boot-up) and its log."""
     log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
     bus = open_bus(choice.kind, choice.channel, choice.port)   # before the firmware: we see its boot-up
     log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    return bus, log
+
+
+def _realtime_loop(cfg: RunConfig, plan: _Plan, world: Any, bus: Any, log: BusLog, nodes: BusNodes,
+                   cpg_nodes: list[int], fw_args: list[str], record: Callable[..., None], live: _Live) -> None:
+    """--realtime: the firmware produces SYNC on its own clock, the simulated drives answer each."""
+    proto, scen, n_ticks, out = plan.proto, plan.scen, plan.n_ticks, plan.out
     fw: Optional[Firmware] = None
-    trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
-    error: Optional[str] = None
-    wall0 = time.perf_counter()
-    ch0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-    wall_run = 0.0
-    cpu_run = 0.0            # this process's CPU time over the tick loop (a loaded machine inflates wall time only)
-    t_fault: Optional[float] = None
-    detect_ms: Optional[float] = None
     drv: Any = None
     t_run: Optional[float] = None
-    stopped_early = False
-    interrupted: Optional[int] = None
+    t_fault: Optional[float] = None
     try:
-        if cfg.canopen_boot not in ("full", "enable", "none"):
-            raise ValueError(f"canopen_boot must be full, enable or none, got {cfg.canopen_boot!r}")
-        # none: the drives were left configured, enabled and started (no boot-up: that would say they reset)
-        nodes = BusNodes(proto, tick_s=cfg.tick_s, preconfigured=cfg.canopen_boot == "none",
-                         running=cfg.canopen_boot == "none", stored_csp=cfg.canopen_boot == "enable")
-        cpg_nodes = [proto.joint_names.index(j) + 1 for j in joints]
-        from tqdm import tqdm
-        bar = tqdm(total=n_ticks, unit="tick", desc=f"hil {cfg.scenario}", leave=False,
-                   disable=not (cfg.progress and sys.stderr.isatty()))
+        sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
+                            peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
+        drv = sdrv
+        sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
+        if not cfg.external_controller:
+            fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+            sdrv.peer_alive = fw.alive_problem
+        t_run = time.perf_counter()
+        sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
 
-        def record(a: TickAnswer, sample: Optional[dict[str, float]], targets: list[float]) -> None:
-            st = a.status
-            trace.append((a.t, int(st["mode"]), float(st["omega"]), float(st["k"]), float(st["error"]), targets,
-                          [sample[j] for j in joints] if sample else [float("nan")] * len(joints)))
-            scen.on_tick(a)
-            if on_tick is not None:
-                on_tick(a)
-            bar.update(1)
+        def rt_extra(k: int, echo: int, t: float) -> list:
+            sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
+            return scen.extra(k, echo, t)
 
-        try:
-            if cfg.realtime:
-                sdrv = SlavedDriver(bus, proto, world, nodes, log=log, tick_s=cfg.tick_s,
-                                    peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s)
-                drv = sdrv
-                sdrv.boot()            # the drives are up before the controller's first tick (NMT start)
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                    sdrv.peer_alive = fw.alive_problem
-                t_run = time.perf_counter()
-                sample_box: dict[str, Optional[dict[str, float]]] = {"s": None}
+        def rt_tick(info: dict) -> None:
+            nonlocal t_fault
+            signals.check()   # a signal ends the run here, between two whole ticks
+            st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
+            a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
+            sp = nodes.setpoints
+            record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
+            if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
+                os.kill(fw.pid, cfg.kill_signal)
+                t_fault = time.perf_counter()
 
-                def rt_extra(k: int, echo: int, t: float) -> list:
-                    sample_box["s"] = scen.teacher.at(t) if (scen.teacher is not None and scen.streaming) else None
-                    return scen.extra(k, echo, t)
-
-                def rt_tick(info: dict) -> None:
-                    nonlocal t_fault
-                    signals.check()   # a signal ends the run here, between two whole ticks
-                    st = info["status"] or {"mode": 0, "omega": 0.0, "k": 0.0, "error": 1.0, "teacher_needed": 1}
-                    a = TickAnswer(info["k"], info["counter"], info["t"], {}, st, None, [], sdrv.answer_s[-1])
-                    sp = nodes.setpoints
-                    record(a, sample_box["s"], [float(sp[n - 1]) for n in cpg_nodes])
-                    if fw is not None and cfg.kill_firmware_at is not None and info["k"] + 1 == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)
-                        t_fault = time.perf_counter()
-
-                sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
-            else:
-                if not cfg.external_controller:
-                    fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
-                plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
-                ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
-                                      peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
-                                      peer_alive=fw.alive_problem if fw is not None else None,
-                                      canopen_boot=cfg.canopen_boot != "none")
-                drv = ldrv
-                ldrv.connect()
-                t_run = time.perf_counter()
-                cpu0 = time.process_time()
-                for k in range(1, n_ticks + 1):
-                    signals.check()   # a signal ends the run here, between two whole ticks
-                    if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
-                        os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
-                        t_fault = time.perf_counter()
-                    if cfg.before_tick is not None:
-                        cfg.before_tick(k, world)
-                    sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
-                    a = ldrv.tick(scen.extra if cfg.extra is None
-                                  else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
-                    record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
-                    if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
-                        stopped_early = True
-                        break
-                ldrv.flush()
-        finally:
-            bar.close()
-            if t_run is not None:
-                wall_run = time.perf_counter() - t_run
-                if not cfg.realtime:
-                    cpu_run = time.process_time() - cpu0
-    except LockstepError as exc:   # PeerLost, BusConflict
-        error = str(exc)
-        if t_fault is not None:
-            detect_ms = (time.perf_counter() - t_fault) * 1000.0
-    except SimulationError as exc:
-        error = f"simulation failed: {exc}"
-    except KeyboardInterrupt as exc:   # Ctrl-C, or SIGTERM / SIGHUP under hil.signals.handled()
-        interrupted = signals.signum_of(exc)
-        error = f"interrupted by {signals.signal_name(interrupted)}"
-    except BaseException:
-        log.abort()   # an unexpected error: no temporary log stays behind
-        raise
+        sdrv.run(n_ticks, extra=rt_extra, on_tick=rt_tick)
     finally:
-        fw_rc = None
-        if fw is not None:
-            if error is None and not stopped_early:
-                fw.wait(2.0)       # it exits by itself after --ticks
-            fw_rc = fw.stop()
-        bus.shutdown()
-        world.record(None)
-        if cfg.sim != "ode":
-            world.close()
-        if launched is not None:
-            launched.close()
-    if error is not None and interrupted is None and signals.pending() is not None:
-        # the signal also reached the firmware (Ctrl-C hits the whole process group), which was
-        # seen to go before the signal was raised here: the run was interrupted all the same
-        interrupted = signals.pending()
-        error = f"interrupted by {signals.signal_name(interrupted)} ({error})"
-    log_path = log.commit() if error is None else log.abort()
-    wall = time.perf_counter() - wall0
+        live.fw, live.drv, live.t_run, live.t_fault = fw, drv, t_run, t_fault
 
-    r = outcome(world)
+
+def _lockstep_loop(cfg: RunConfig, plan: _Plan, world: Any, bus: Any, log: BusLog, nodes: BusNodes,
+                   cpg_nodes: list[int], fw_args: list[str], record: Callable[..., None], live: _Live) -> None:
+    """Lockstep: simulated time advances only when the controller's tick is done."""
+    proto, scen, n_ticks, out = plan.proto, plan.scen, plan.n_ticks, plan.out
+    fw: Optional[Firmware] = None
+    drv: Any = None
+    t_run: Optional[float] = None
+    t_fault: Optional[float] = None
+    stopped_early = False
+    try:
+        if not cfg.external_controller:
+            fw = Firmware(fw_args, out / "firmware.log", cfg.fw_binary)
+        plant = cfg.plant_wrap(world) if cfg.plant_wrap is not None else world
+        ldrv = LockstepDriver(bus, proto, plant, nodes, log=log, tick_s=cfg.tick_s, retry_s=cfg.retry_s,
+                              peer_timeout_s=cfg.peer_timeout_s, connect_timeout_s=cfg.connect_timeout_s,
+                              peer_alive=fw.alive_problem if fw is not None else None,
+                              canopen_boot=cfg.canopen_boot != "none")
+        drv = ldrv
+        ldrv.connect()
+        t_run = time.perf_counter()
+        live.cpu0 = time.process_time()
+        for k in range(1, n_ticks + 1):
+            signals.check()   # a signal ends the run here, between two whole ticks
+            if fw is not None and cfg.kill_firmware_at is not None and k == cfg.kill_firmware_at:
+                os.kill(fw.pid, cfg.kill_signal)   # fault injection: the controller dies / freezes
+                t_fault = time.perf_counter()
+            if cfg.before_tick is not None:
+                cfg.before_tick(k, world)
+            sample = scen.teacher.at(world.time) if (scen.teacher is not None and scen.streaming) else None
+            a = ldrv.tick(scen.extra if cfg.extra is None
+                          else (lambda k, e, t: [*scen.extra(k, e, t), *cfg.extra(k, e, t)]))
+            record(a, sample, [a.targets.get(n, float("nan")) for n in cpg_nodes])
+            if cfg.stop_when is not None and k < n_ticks and cfg.stop_when(world):
+                stopped_early = True
+                break
+        ldrv.flush()
+    finally:
+        live.fw, live.drv, live.t_run, live.t_fault, live.stopped_early = fw, drv, t_run, t_fault, stopped_early
+
+
+def _clean_up(cfg: RunConfig, fw: Optional[Firmware], bus: Any, world: Any, launched: Any, error: Optional[str],
+              stopped_early: bool) -> Optional[int]:
+    """Every exit path of a run: the firmware ended by its PID (after its own end when it ran all its
+    ticks), the bus closed, the recording stopped, the server closed. Returns the firmware's status."""
+    fw_rc = None
+    if fw is not None:
+        if error is None and not stopped_early:
+            fw.wait(2.0)       # it exits by itself after --ticks
+        fw_rc = fw.stop()
+    bus.shutdown()
+    world.record(None)
+    if cfg.sim != "ode":
+        world.close()
+    if launched is not None:
+        launched.close()
+    return fw_rc
+
+
+def _summary(cfg: RunConfig, plan: _Plan, world: Any, r: Any, log: BusLog, live: _Live, fw_args: list[str],
+             fw_rc: Optional[int], error: Optional[str], interrupted: Optional[int], detect_ms: Optional[float],
+             wall: float, wall_run: float, cpu_run: float, ch0: Any) -> dict[str, Any]:
+    """summary.json of the run."""
+    choice, joints, n_ticks, proto, scen = plan.choice, plan.joints, plan.n_ticks, plan.proto, plan.scen
+    set_aside, teacher_src = plan.set_aside, plan.teacher_src
+    fw, drv, t_fault, stopped_early = live.fw, live.drv, live.t_fault, live.stopped_early
     st = drv.stats if drv is not None else None
     if st is not None and cfg.realtime:
         st.rtt_s = list(drv.answer_s)   # real time: the simulator's answer time to each SYNC
@@ -473,7 +575,12 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
         summary["firmware_cpu_s"] = round(ch1.ru_utime + ch1.ru_stime - ch0.ru_utime - ch0.ru_stime, 3)
         summary["firmware_summary"] = fw.summary()
         summary["firmware_pid"] = fw.pid
+    return summary
 
+
+def _write_outputs(cfg: RunConfig, out: Path, rec: Recorder, trace: list, joints: tuple[str, ...], r: Any,
+                   log_path: Optional[Path], summary: dict[str, Any], wall_run: float) -> list[str]:
+    """run.npz, the pictures and summary.json beside the committed bus log; returns the summary lines."""
     written: list[Path] = []
     if log_path is not None:
         written.append(log_path)
@@ -486,4 +593,4 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     written.append(out / "summary.json")
     lines = summary_lines(summary, r, wall_run)
     lines.append("wrote " + ", ".join(str(p) for p in written))
-    return RunResult(error is None, error, summary, lines, log_path, fw.pid if fw else None, trace, interrupted)
+    return lines
