@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # Installs what cpgwalk needs on a Debian machine, idempotently:
 #   1. the Debian packages that are missing (compilers, ODE, Eigen, QEMU, valgrind, ...);
-#   2. a .venv from the pinned requirements.txt (rebuilt only when requirements.txt changes).
+#   2. a .venv from the pinned requirements.txt (rebuilt only when requirements.txt changes);
+#   3. the project's ODE (sim/ode/build_ode.sh: Debian's ODE 0.16.2 source with the tree LCP solver,
+#      about 1-2 min once, then cached by its recipe's hash in build/ode/).
 # Called by every make target that needs it; safe to run again and again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -9,6 +11,7 @@ cd "$(dirname "$0")/.."
 APT_PACKAGES=(
   build-essential python3-dev python3-venv libffi-dev pkg-config
   libode-dev            # the simulator's physics engine (double precision, 0.16.2 on bookworm)
+  curl                  # fetches ODE's source for the project's build (sim/ode/build_ode.sh)
   libeigen3-dev         # the double-precision reference model in tests/
   valgrind              # deterministic instruction counts in make bench
   clang                 # libFuzzer for the frame decoder
@@ -41,4 +44,10 @@ if [[ ! -x .venv/bin/python || ! -f $stamp || $(cat "$stamp") != "$want" ]]; the
   "$PY" -m venv .venv
   .venv/bin/pip install -q --disable-pip-version-check -r requirements.txt
   echo "$want" > "$stamp"
+fi
+
+# The simulator runs on Debian's libode too (sim/_build.py says so in one line), only slower, so a
+# failed ODE build (no network, say) is a warning here, not the end of the setup.
+if ! bash sim/ode/build_ode.sh > /dev/null; then
+  echo "bootstrap: the project's ODE build failed (above); the simulator will use Debian's libode" >&2
 fi

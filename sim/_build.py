@@ -1,8 +1,14 @@
-"""Builds and loads the cffi module of the simulator: ODE (Debian libode-dev, double precision)
-plus the C step layer in sim/csrc/, API mode.
+"""Builds and loads the cffi module of the simulator: ODE (double precision) plus the C step layer
+in sim/csrc/, API mode.
+
+Which ODE: the project's build (sim/ode/build_ode.sh, run by .ci/bootstrap.sh: Debian's ODE 0.16.2
+source with the tree-structured LCP solver, linked statically) when it is there for the current
+recipe; otherwise Debian's libode, with a one-line notice, since the simulator works with it, only
+slower (ODE's dense solver; sim/ode/README.md). CPGWALK_ODE=debian forces Debian's, CPGWALK_ODE=project
+insists on the project's (an error if it is missing), CPGWALK_ODE=<folder> names another build.
 
 The module is named after a hash of everything that goes into it (cdef, C sources, flags, the
-ODE version header), so a change rebuilds and a stale build is never loaded. Builds run in a
+ODE build), so a change rebuilds and a stale build is never loaded. Builds run in a
 private temporary directory under build/py/ and the finished extension is moved into place with
 an atomic rename, so concurrent builders (parallel tests, several helpers) never see a partial file.
 `python -m sim._build` builds and prints the module path.
@@ -24,9 +30,45 @@ HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 BUILD_DIR = REPO / "build" / "py"
 CSRC = HERE / "csrc"
-C_SOURCES = [CSRC / "simcore.c", CSRC / "agent_servo.c"]
-ODE_HEADER = Path("/usr/include/ode/version.h")
+C_SOURCES = [CSRC / "simcore.c", CSRC / "agent_servo.c", CSRC / "ode_tree.c"]
 CFLAGS = ["-O2", "-std=c99", "-fno-fast-math", "-DdDOUBLE"]   # no fast-math: bit-reproducible
+ODE_DIR = HERE / "ode"
+ODE_VERSION = "0.16.2"
+# the files whose hash names the project's ODE build (sim/ode/build_ode.sh hashes the same ones)
+ODE_RECIPE = tuple(ODE_DIR / n for n in ("build_ode.sh", "tree-lcp.patch", "step_tree.h", "cpgwalk_tree.h"))
+DEBIAN_ODE_HEADER = Path("/usr/include/ode/version.h")
+
+
+class OdeConfigError(RuntimeError):
+    """libode is missing or was not built with double precision."""
+
+
+def project_ode_prefix() -> Path:
+    """Where sim/ode/build_ode.sh installs the ODE of the current recipe."""
+    h = hashlib.sha256(b"".join(p.read_bytes() for p in ODE_RECIPE)).hexdigest()[:16]
+    return REPO / "build" / "ode" / f"{ODE_VERSION}-{h}"
+
+
+def ode_prefix() -> Path | None:
+    """The ODE build to link: a folder with include/ode and lib/libode.a, or None for Debian's."""
+    choice = os.environ.get("CPGWALK_ODE", "")
+    if choice == "debian":
+        return None
+    pre = project_ode_prefix() if choice in ("", "project") else Path(choice).resolve()
+    if (pre / ".done").exists() and (pre / "lib" / "libode.a").exists():
+        return pre
+    if choice:
+        raise OdeConfigError(f"CPGWALK_ODE={choice}: no finished ODE build in {pre} "
+                             "(bash sim/ode/build_ode.sh builds the project's)")
+    return None
+
+
+def ode_build() -> str:
+    """One line saying which ODE the simulator runs on."""
+    pre = ode_prefix()
+    if pre is None:
+        return "Debian's libode (/usr/lib, ODE's dense Dantzig LCP solver only)"
+    return f"the project's ODE {ODE_VERSION} ({pre.relative_to(REPO) if pre.is_relative_to(REPO) else pre}, tree LCP solver)"
 
 # Only what sim/ uses from ODE, plus the C layer. Struct sim_t is declared partially: Python
 # touches only these fields (cffi checks offsets and types against the real header).
@@ -101,6 +143,13 @@ typedef struct {
     int n; double kp; double vmax; double dt; int predict;
     double lo[...]; double hi[...]; double last[...];
 } agent_servo_t;
+#define SIM_LCP_DANTZIG ...
+#define SIM_LCP_TREE ...
+#define SIM_LCP_CHECK ...
+int sim_lcp_available(void);
+int sim_lcp_set(dWorldID w, int mode);
+int sim_lcp_stats(dWorldID w, double *out);
+
 void agent_servo_command(agent_servo_t *a, const double *q, const double *target,
                          const unsigned char *have, double *v);
 double agent_wire_velocity(double v);
@@ -150,10 +199,6 @@ int sim_step(sim_t *s, int n, const double *targets, double *rec, int stop_on_fa
 """
 
 
-class OdeConfigError(RuntimeError):
-    """libode is missing or was not built with double precision."""
-
-
 def _digest() -> str:
     h = hashlib.sha256()
     for part in (CDEF.encode(), " ".join(CFLAGS).encode(), sys.version.encode()):
@@ -162,8 +207,13 @@ def _digest() -> str:
         if p.suffix in (".c", ".h"):
             h.update(p.name.encode())
             h.update(p.read_bytes())
-    if ODE_HEADER.exists():
-        h.update(ODE_HEADER.read_bytes())
+    pre = ode_prefix()
+    if pre is None:
+        if DEBIAN_ODE_HEADER.exists():
+            h.update(DEBIAN_ODE_HEADER.read_bytes())
+    else:   # the folder names the recipe; the stamp changes with every rebuild of it
+        h.update(str(pre).encode())
+        h.update((pre / ".done").read_bytes())
     return h.hexdigest()[:16]
 
 
@@ -187,16 +237,23 @@ def build(verbose: bool = False) -> Path:
         return done
     import cffi  # only needed when building
 
-    if not ODE_HEADER.exists():
-        raise OdeConfigError(f"{ODE_HEADER} not found: install libode-dev (bash .ci/bootstrap.sh)")
+    pre = ode_prefix()
+    if pre is None and not DEBIAN_ODE_HEADER.exists():
+        raise OdeConfigError(f"{DEBIAN_ODE_HEADER} not found: install libode-dev (bash .ci/bootstrap.sh)")
     BUILD_DIR.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=BUILD_DIR))
     try:
         ffi = cffi.FFI()
         ffi.cdef(CDEF)
-        ffi.set_source(name, '#include "simcore.h"\n',
-                       sources=[str(p) for p in C_SOURCES], include_dirs=[str(CSRC)],
-                       libraries=["ode", "m"], extra_compile_args=CFLAGS)
+        if pre is None:
+            link: dict[str, Any] = {"libraries": ["ode", "m"], "extra_compile_args": CFLAGS}
+        else:   # static: no rpath, and no chance of Debian's libode.so being picked up instead
+            link = {"libraries": ["stdc++", "m", "pthread"],
+                    "extra_objects": [str(pre / "lib" / "libode.a")],
+                    "extra_compile_args": [f for f in CFLAGS if f != "-DdDOUBLE"]
+                    + ["-isystem", str(pre / "include"), "-DSIM_ODE_TREE_LCP"]}
+        ffi.set_source(name, '#include "simcore.h"\n#include "ode_tree.h"\n',
+                       sources=[str(p) for p in C_SOURCES], include_dirs=[str(CSRC)], **link)
         built = Path(ffi.compile(tmpdir=str(tmp), verbose=verbose))
         final = BUILD_DIR / built.name
         os.replace(built, final)   # atomic: a concurrent builder's identical file may be replaced
@@ -213,6 +270,9 @@ def load() -> tuple[Any, Any]:
     global _loaded
     if _loaded is not None:
         return _loaded
+    if ode_prefix() is None and not os.environ.get("CPGWALK_ODE"):
+        print(f"sim: no project ODE build in {project_ode_prefix().relative_to(REPO)}: using Debian's libode "
+              "(ODE's dense LCP solver, several times slower; bash .ci/bootstrap.sh builds it)", file=sys.stderr)
     path = build()
     spec = importlib.util.spec_from_file_location(module_name(), path)
     assert spec is not None and spec.loader is not None
@@ -240,3 +300,4 @@ def ode_configuration() -> str:
 if __name__ == "__main__":
     print(build(verbose="-v" in sys.argv))
     print(ode_configuration())
+    print(ode_build())

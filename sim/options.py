@@ -18,6 +18,12 @@ SOLVERS = ("step", "quickstep")
 #   "external": no servo: World.set_velocities() commands the motors as an agent's effector
 #               messages do (the server side alone; the ODE stand-in server of the tests).
 AGENT_LOOPS = ("server", "in-step", "external")
+# How dWorldStep's LCP is solved (sim/ode/README.md): the same LCP and the same solution either way.
+#   "tree":    the project's ODE build: an exact tree-structured elimination (ODE's Dantzig code for
+#              the bounded rows only); with Debian's libode (no build) this quietly is "dantzig".
+#   "dantzig": ODE's dense Dantzig solver on the whole matrix, as rcssserver3d runs it.
+#   "check":   both on every step, the tree's answer used; World.lcp_stats() has the difference.
+LCP_SOLVERS = ("tree", "dantzig", "check")
 
 
 @dataclass(frozen=True)
@@ -26,6 +32,7 @@ class WorldOptions:
     dt: float = 0.02                  # s; SimSpark: one dWorldStep of 0.02 s per cycle
     solver: str = "step"              # "step" = dWorldStep (SimSpark), "quickstep" = dWorldQuickStep
     quickstep_iterations: int = 20    # only for solver="quickstep" (ODE's default)
+    lcp: str = "tree"                 # solver="step": how its LCP is solved, see LCP_SOLVERS
     gravity: float = 9.81             # m/s², along -z
     world_cfm: float = 1e-5
     world_erp: float = 0.2            # never set by SimSpark: ODE's default
@@ -74,6 +81,8 @@ class WorldOptions:
             raise bad("servo_kp", f"times dt must be < 1 in the server loop (the agent servo's bound), dt = {self.dt}")
         if self.solver not in SOLVERS:
             raise bad("solver", f"must be one of {', '.join(SOLVERS)}")
+        if self.lcp not in LCP_SOLVERS:
+            raise bad("lcp", f"must be one of {', '.join(LCP_SOLVERS)}")
         if not 1 <= self.max_contacts <= 4:
             raise bad("max_contacts", "must be 1..4")
         if not 0 < self.fall_tilt_deg <= 180:

@@ -148,6 +148,7 @@ class World:
         lib.dWorldSetContactSurfaceLayer(w, o.surface_layer)
         lib.dWorldSetAutoDisableFlag(w, 1 if o.auto_disable else 0)
         lib.dWorldSetQuickStepNumIterations(w, o.quickstep_iterations)
+        self._set_lcp(w)
         # A simple space keeps the collision order independent of addresses; only robot-ground
         # pairs are ever tested (dSpaceCollide2), which is SimSpark's disableInnerCollision.
         s.space = lib.dSimpleSpaceCreate(ffi.NULL)
@@ -246,6 +247,25 @@ class World:
         self.layout = frame_layout(self.n_joints, s.n_bodies, {f: getattr(s, f"off_{f}") for f in FIELDS})
         # zero-copy view of the C frame (valid while the World lives)
         self._out = np.frombuffer(self.ffi.buffer(s.out, 8 * n_out), dtype=np.float64)
+
+    def _set_lcp(self, w: Any) -> None:
+        lib, o = self.lib, self.options
+        mode = {"tree": lib.SIM_LCP_TREE, "dantzig": lib.SIM_LCP_DANTZIG, "check": lib.SIM_LCP_CHECK}[o.lcp]
+        if o.lcp == "tree" and not lib.sim_lcp_available():
+            mode = lib.SIM_LCP_DANTZIG        # Debian's libode: sim._build said so when it loaded
+        if lib.sim_lcp_set(w, mode) != 0:
+            raise ValueError(f"WorldOptions.lcp={o.lcp!r} needs the project's ODE build "
+                             "(bash sim/ode/build_ode.sh); this process runs on Debian's libode")
+        self.lcp = "tree" if mode == lib.SIM_LCP_TREE else o.lcp if mode == lib.SIM_LCP_CHECK else "dantzig"
+
+    def lcp_stats(self) -> dict[str, float]:
+        """What the step's LCP solver did since the last reset: islands solved by the tree solver, by
+        ODE's Dantzig solver, fallbacks to it; with lcp="check", the islands compared and the largest
+        |lambda_tree - lambda_dantzig| (N or N m) and that over max |lambda_dantzig|."""
+        out = self.ffi.new("double[6]")
+        self.lib.sim_lcp_stats(self._s.world, out)
+        keys = ("tree", "dantzig", "fallbacks", "checks", "max_abs_diff", "max_rel_diff")
+        return {k: float(out[i]) for i, k in enumerate(keys)}
 
     # ------------------------------------------------------------------ API
     def reset(self, x: float = 0.0, y: float = 0.0, heading_deg: float = 0.0, z: float = BEAM_Z,
