@@ -20,7 +20,7 @@ from tqdm import tqdm
 from sim import render
 from sim._build import OdeConfigError, ode_configuration
 from sim.model import DEFAULT_MODEL, ModelError
-from sim.options import AGENT_LOOPS, SOLVERS, WorldOptions
+from sim.options import AGENT_LOOPS, LCP_SOLVERS, SOLVERS, WorldOptions
 from sim.record import Recorder, load_recording
 from sim.rollout import outcome
 from sim.trajectory import TrajectoryError, read_trajectory
@@ -41,6 +41,9 @@ def _parser() -> argparse.ArgumentParser:
     common.add_argument("--settle", type=float, default=0.0, help="settle this long after the beam first, s")
     common.add_argument("--dt", type=float, default=0.02, help="physics step, s (default 0.02, the server's)")
     common.add_argument("--solver", choices=SOLVERS, default="step", help="ODE solver (default step = dWorldStep)")
+    common.add_argument("--lcp", choices=LCP_SOLVERS[:2], default=WorldOptions.lcp,
+                        help="how dWorldStep's LCP is solved: tree (default; the same solution, several times "
+                             "faster; needs the project's ODE build) or dantzig (ODE's own, rcssserver3d's)")
     common.add_argument("--kp", type=float, default=WorldOptions.servo_kp, help="servo gain, 1/s")
     common.add_argument("--agent-loop", choices=AGENT_LOOPS[:2], default=WorldOptions.agent_loop,
                         help="servo loop: the server's agent loop (default: two-cycle delay, printed angles) or in-step")
@@ -62,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     try:
-        opts = WorldOptions(dt=a.dt, solver=a.solver, servo_kp=a.kp, agent_loop=a.agent_loop)
+        opts = WorldOptions(dt=a.dt, solver=a.solver, lcp=a.lcp, servo_kp=a.kp, agent_loop=a.agent_loop)
         world = World(opts, model=a.model)
         traj = read_trajectory(a.file, world.joint_names) if a.cmd == "replay" else None
     except (ModelError, TrajectoryError, ValueError, OdeConfigError) as e:
@@ -81,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         targets = traj.targets(world.joint_names, times, loop=not a.once)
         if a.ramp > 0:
             targets *= np.clip(times / a.ramp, 0, 1)[:, None]
-    print(f"sim: {ode_configuration().split()[-1]}, {opts.solver} at {opts.dt} s, model {a.model.name}, "
+    print(f"sim: {ode_configuration().split()[-1]}, {opts.solver} at {opts.dt} s (LCP: {world.lcp}), model {a.model.name}, "
           f"{opts.agent_loop} servo loop at kp {opts.servo_kp:g}, "
           f"{a.cmd} {a.file if traj is not None else ''}".rstrip())
     wall = time.perf_counter()

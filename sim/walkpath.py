@@ -5,9 +5,11 @@ speed (ODE's build, the step's C layer) can be shown not to move the physics.
     python -m sim.walkpath compare tests/sim/data/walk6_path.csv        # today's path against it
 
 The replay is `python -m sim replay teachers/walk6.csv` (server loop, ramp 0.5 s, looped, 10 s),
-i.e. exactly the rows of targets the CLI computes; the file holds the torso position and quaternion
-after every step at full precision (repr round-trips a double), and in its header the command, the
-libode that computed it and its configuration.
+i.e. exactly the rows of targets the CLI computes, with ODE's own LCP solver (WorldOptions.lcp =
+"dantzig", rcssserver3d's), which any build of ODE 0.16.2 without fast-math computes bit for bit
+(Debian's and the project's, tests/sim/test_walk_path.py); `compare` also plays it with the tree
+solver. The file holds the torso position and quaternion after every step at full precision (repr
+round-trips a double), and in its header the command and the ODE that computed it.
 """
 from __future__ import annotations
 
@@ -33,18 +35,6 @@ FORMAT = "cpgwalk-walkpath 1"
 
 class WalkPathError(ValueError):
     """A path file that cannot be read (one line, naming the file and the line)."""
-
-
-def loaded_libode() -> str:
-    """The libode shared object this process has mapped (what computed the path)."""
-    try:
-        for line in Path("/proc/self/maps").read_text().splitlines():
-            part = line.split()[-1]
-            if "libode" in Path(part).name:
-                return part
-    except OSError:
-        pass
-    return "unknown"
 
 
 def replay_path(teacher: Path = TEACHER, seconds: float = SECONDS, options: WorldOptions | None = None) -> np.ndarray:
@@ -115,11 +105,12 @@ def read_path(path: Path) -> WalkPath:
 
 def deviation(a: np.ndarray, b: np.ndarray) -> dict[str, float]:
     """How far path b is from path a: the largest horizontal and vertical torso distance over the
-    run (m), the same at the end, and the largest quaternion difference."""
+    run (m), over its first 2 s, at the end, and the largest quaternion difference."""
     if a.shape != b.shape:
         raise ValueError(f"paths of different lengths: {a.shape} vs {b.shape}")
     d_xy = np.hypot(a[:, 1] - b[:, 1], a[:, 2] - b[:, 2])
-    return {"max_xy": float(d_xy.max()), "end_xy": float(d_xy[-1]),
+    early = a[:, 0] <= 2.0 + 1e-9
+    return {"max_xy": float(d_xy.max()), "end_xy": float(d_xy[-1]), "max_xy_2s": float(d_xy[early].max()),
             "max_z": float(np.abs(a[:, 3] - b[:, 3]).max()),
             "max_quat": float(np.abs(a[:, 4:] - b[:, 4:]).max()),
             "identical": float(np.array_equal(a, b))}
@@ -134,13 +125,14 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("compare", help="replay the teacher and compare with a recorded path")
     c.add_argument("file", type=Path)
     a = ap.parse_args(argv)
-    from sim._build import ode_configuration
-    rows = replay_path()
+    from sim._build import ode_build, ode_configuration
     if a.cmd == "record":
+        rows = replay_path(options=WorldOptions(lcp="dantzig"))
         write_path(a.out, rows, {
             "command": f"python -m sim.walkpath record --out {a.out}",
-            "replay": f"python -m sim replay {TEACHER.relative_to(REPO)} --seconds {SECONDS:g} (ramp {RAMP_S} s, looped, default WorldOptions)",
-            "libode": loaded_libode(),
+            "replay": f"python -m sim replay {TEACHER.relative_to(REPO)} --seconds {SECONDS:g} (ramp {RAMP_S} s, looped, "
+                      "default WorldOptions but lcp='dantzig')",
+            "ode": ode_build(),
             "ode_configuration": ode_configuration()})
         print(f"wrote {a.out}: {len(rows)} steps, end at x {rows[-1, 1]:+.4f} y {rows[-1, 2]:+.4f} m")
         return 0
@@ -149,10 +141,11 @@ def main(argv: list[str] | None = None) -> int:
     except WalkPathError as e:
         print(f"sim.walkpath: {e}", file=sys.stderr)
         return 2
-    d = deviation(ref.rows, rows)
-    print(f"against {a.file} (libode {ref.header.get('libode', '?')}; now {loaded_libode()}): "
-          f"{'bit-identical' if d['identical'] else 'differs'}; torso max {d['max_xy']:.4g} m horizontal, "
-          f"{d['max_z']:.4g} m vertical, at 10 s {d['end_xy']:.4g} m; quaternion max {d['max_quat']:.3g}")
+    print(f"{a.file}: recorded on {ref.header.get('ode', ref.header.get('libode', '?'))}; now on {ode_build()}")
+    for lcp in ("dantzig", "tree"):
+        d = deviation(ref.rows, replay_path(options=WorldOptions(lcp=lcp)))
+        print(f"  lcp={lcp}: {'bit-identical' if d['identical'] else 'differs'}; torso max {d['max_xy']:.4g} m horizontal "
+              f"({d['max_xy_2s']:.3g} m in the first 2 s), {d['max_z']:.4g} m vertical, at 10 s {d['end_xy']:.4g} m")
     return 0
 
 

@@ -43,17 +43,21 @@ HELD_OUT_SEED = 20261214
 DEFAULT_RAMP_S = 0.5
 
 TargetFn = Callable[[npt.NDArray[np.float64], float], npt.NDArray[np.float64]]   # (times, phase0) -> (n, 22)
-LOOP_KEYS = ("agent_loop", "servo_kp", "servo_predict")   # the servo loop, as sim.options.WorldOptions names it
+# the servo loop, as sim.options.WorldOptions names it, and the LCP solver the figures came from
+LOOP_KEYS = ("agent_loop", "servo_kp", "servo_predict", "lcp")
 
 
 def loop_of(open_loop: Mapping[str, object] | None) -> dict[str, object]:
     """The simulator's servo loop a teacher's figures were measured in, from its `open_loop`
     metadata, as sim.options.WorldOptions keywords ({} = the simulator's defaults: the server's
     agent loop). Files measured before the server loop existed name no `agent_loop`: they were
-    measured with the in-step servo, so that is what they get."""
+    measured with the in-step servo, so that is what they get; files measured before the tree LCP
+    solver name no `lcp`: ODE's Dantzig solver computed their figures, and only it replays them
+    step for step (a 30 s walk is chaotic: the same physics with other rounding ends elsewhere)."""
     if not open_loop:
         return {}
-    out: dict[str, object] = {"agent_loop": str(open_loop.get("agent_loop", "in-step"))}
+    out: dict[str, object] = {"agent_loop": str(open_loop.get("agent_loop", "in-step")),
+                              "lcp": str(open_loop.get("lcp", "dantzig"))}
     if open_loop.get("servo_kp") is not None:
         out["servo_kp"] = float(open_loop["servo_kp"])  # type: ignore[arg-type]
     if open_loop.get("servo_predict") is not None:

@@ -16,7 +16,7 @@ int sim_lcp_available(void)
 
 int sim_lcp_set(dWorldID w, int mode)
 {
-    if (mode < SIM_LCP_DANTZIG || mode > SIM_LCP_CHECK) return -1;
+    if (mode < SIM_LCP_DANTZIG || mode > SIM_LCP_REFUSE) return -1;
 #ifdef SIM_ODE_TREE_LCP
     dWorldSetTreeLCP(w, mode);
     return 0;

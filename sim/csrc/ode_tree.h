@@ -9,6 +9,7 @@
 #define SIM_LCP_DANTZIG 0            /* ODE's dense Dantzig solver (rcssserver3d's) */
 #define SIM_LCP_TREE 1               /* the same LCP, tree-structured elimination (sim/ode/step_tree.h) */
 #define SIM_LCP_CHECK 2              /* both; the tree's answer is used, the largest difference kept */
+#define SIM_LCP_REFUSE 3             /* tests: the tree refuses every island, ODE's solver runs on the fallback's A */
 
 /* 1 if this build has the tree solver, else 0. */
 int sim_lcp_available(void);

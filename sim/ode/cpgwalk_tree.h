@@ -16,6 +16,8 @@ extern "C" {
 #define dTREE_LCP_DANTZIG 0   /* ODE's dense Dantzig solver on A = J M^-1 J' + C (ODE's behaviour) */
 #define dTREE_LCP_TREE 1      /* the tree solver; ODE's solver where it does not apply */
 #define dTREE_LCP_CHECK 2     /* both on every island: the tree's lambda is used, the difference kept */
+#define dTREE_LCP_REFUSE 3    /* tests: the tree solver refuses every island, so ODE's solver runs on
+                                 the A the fallback builds (A is otherwise not built in mode 1) */
 
 typedef struct dTreeLCPStats {
     unsigned long tree;        /* islands solved by the tree solver */

@@ -37,23 +37,72 @@ namespace cpgwalk_tree {
 enum { NMAX = 6 };   // largest node: a body's 6 velocity coordinates, a joint's <= 6 rows
 
 struct Scratch {
-    std::vector<dReal> r;
-    std::vector<int> i;
-    std::vector<dReal> lambda;
+    std::vector<dReal> r;       // doubles of SolveIsland (grown to the largest island, kept)
+    std::vector<int> i;         // integers of SolveIsland and IsForest
+    std::vector<dReal> lambda;  // the tree's answer before it is written back
 };
 static thread_local Scratch tl_scratch;
 
 // ---------------------------------------------------------------- small dense blocks (stride NMAX)
+#if defined(__GNUC__) && !defined(__clang__)
+#define CPGWALK_UNROLL _Pragma("GCC unroll 6")   // the sizes are template constants: unroll fully
+#else
+#define CPGWALK_UNROLL
+#endif
+// A node is a body (6 coordinates) or a joint (its k <= 6 unbounded rows); an edge couples a joint
+// and a body, so one of (n, np) is always 6. The kernels are templates on the sizes, dispatched
+// once per block, so that the compiler unrolls the tiny loops.
 
-// Cholesky factor l (lower) of the leading n x n of a symmetric a; false unless positive definite.
-static bool Chol(const dReal *a, dReal *l, int n)
+template <int N, int NP>   // y[NP] -= G' x, G: N x NP
+static inline void MulSubT(const dReal *G, const dReal *x, dReal *y)
 {
-    for (int i = 0; i < n; ++i) {
+    CPGWALK_UNROLL
+    for (int a = 0; a < NP; ++a) {
+        dReal s = 0;
+        CPGWALK_UNROLL
+        for (int i = 0; i < N; ++i) s += G[i * NMAX + a] * x[i];
+        y[a] -= s;
+    }
+}
+
+template <int N, int NP>   // y[N] -= G x, G: N x NP
+static inline void MulSub(const dReal *G, const dReal *x, dReal *y)
+{
+    CPGWALK_UNROLL
+    for (int i = 0; i < N; ++i) {
+        dReal s = 0;
+        CPGWALK_UNROLL
+        for (int a = 0; a < NP; ++a) s += G[i * NMAX + a] * x[a];
+        y[i] -= s;
+    }
+}
+
+template <int N>           // y = A x, A: N x N
+static inline void MulSq(const dReal *A, const dReal *x, dReal *y)
+{
+    CPGWALK_UNROLL
+    for (int i = 0; i < N; ++i) {
+        dReal s = 0;
+        CPGWALK_UNROLL
+        for (int k = 0; k < N; ++k) s += A[i * NMAX + k] * x[k];
+        y[i] = s;
+    }
+}
+
+// inv = a^-1 for a = sign * (symmetric positive definite), N x N; false unless so
+template <int N>
+static bool InvertDefinite(const dReal *a, dReal *inv, dReal sign)
+{
+    dReal l[NMAX * NMAX], w[NMAX * NMAX];
+    CPGWALK_UNROLL
+    for (int i = 0; i < N; ++i) {              // Cholesky of sign * a
+        CPGWALK_UNROLL
         for (int j = 0; j <= i; ++j) {
-            dReal s = a[i * NMAX + j];
+            dReal s = sign * a[i * NMAX + j];
+            CPGWALK_UNROLL
             for (int k = 0; k < j; ++k) s -= l[i * NMAX + k] * l[j * NMAX + k];
             if (i == j) {
-                if (!(s > 0)) return false;   // also a NaN
+                if (!(s > 0)) return false;    // also a NaN
                 l[i * NMAX + i] = dSqrt(s);
             }
             else {
@@ -61,27 +110,92 @@ static bool Chol(const dReal *a, dReal *l, int n)
             }
         }
     }
-    return true;
-}
-
-// inv = sign * (l l')^-1, full symmetric n x n.
-static void CholInverse(const dReal *l, dReal *inv, int n, dReal sign)
-{
-    dReal w[NMAX * NMAX];   // w = l^-1, lower
-    for (int j = 0; j < n; ++j) {
-        for (int i = j; i < n; ++i) {
+    CPGWALK_UNROLL
+    for (int j = 0; j < N; ++j) {              // w = l^-1 (lower)
+        CPGWALK_UNROLL
+        for (int i = j; i < N; ++i) {
             dReal s = (i == j) ? REAL(1.0) : REAL(0.0);
+            CPGWALK_UNROLL
             for (int k = j; k < i; ++k) s -= l[i * NMAX + k] * w[k * NMAX + j];
             w[i * NMAX + j] = s / l[i * NMAX + i];
         }
     }
-    for (int i = 0; i < n; ++i) {
+    CPGWALK_UNROLL
+    for (int i = 0; i < N; ++i) {              // inv = sign * w' w
+        CPGWALK_UNROLL
         for (int j = 0; j <= i; ++j) {
             dReal s = 0;
-            for (int k = i; k < n; ++k) s += w[k * NMAX + i] * w[k * NMAX + j];
+            CPGWALK_UNROLL
+            for (int k = i; k < N; ++k) s += w[k * NMAX + i] * w[k * NMAX + j];
             inv[i * NMAX + j] = inv[j * NMAX + i] = sign * s;
         }
     }
+    return true;
+}
+
+// G = Dinv K (N x NP) and Dp -= K' G (NP x NP), K: N x NP
+template <int N, int NP>
+static inline void EdgeFactor(const dReal *Dinv, const dReal *K, dReal *G, dReal *Dp)
+{
+    CPGWALK_UNROLL
+    for (int i = 0; i < N; ++i)
+        CPGWALK_UNROLL
+        for (int a = 0; a < NP; ++a) {
+            dReal s = 0;
+            CPGWALK_UNROLL
+            for (int k = 0; k < N; ++k) s += Dinv[i * NMAX + k] * K[k * NMAX + a];
+            G[i * NMAX + a] = s;
+        }
+    CPGWALK_UNROLL
+    for (int a = 0; a < NP; ++a)
+        CPGWALK_UNROLL
+        for (int c = 0; c <= a; ++c) {
+            dReal s = 0;
+            CPGWALK_UNROLL
+            for (int k = 0; k < N; ++k) s += K[k * NMAX + a] * G[k * NMAX + c];
+            Dp[a * NMAX + c] -= s;
+            if (c != a) Dp[c * NMAX + a] -= s;
+        }
+}
+
+#define CPGWALK_EDGE_CASES(F, ...) \
+    case 6 * 8 + 1: F<6, 1>(__VA_ARGS__); break;  case 1 * 8 + 6: F<1, 6>(__VA_ARGS__); break; \
+    case 6 * 8 + 2: F<6, 2>(__VA_ARGS__); break;  case 2 * 8 + 6: F<2, 6>(__VA_ARGS__); break; \
+    case 6 * 8 + 3: F<6, 3>(__VA_ARGS__); break;  case 3 * 8 + 6: F<3, 6>(__VA_ARGS__); break; \
+    case 6 * 8 + 4: F<6, 4>(__VA_ARGS__); break;  case 4 * 8 + 6: F<4, 6>(__VA_ARGS__); break; \
+    case 6 * 8 + 5: F<6, 5>(__VA_ARGS__); break;  case 5 * 8 + 6: F<5, 6>(__VA_ARGS__); break; \
+    case 6 * 8 + 6: F<6, 6>(__VA_ARGS__); break;
+#define CPGWALK_NODE_CASES(F, ...) \
+    case 1: F<1>(__VA_ARGS__); break;  case 2: F<2>(__VA_ARGS__); break;  case 3: F<3>(__VA_ARGS__); break; \
+    case 4: F<4>(__VA_ARGS__); break;  case 5: F<5>(__VA_ARGS__); break;  case 6: F<6>(__VA_ARGS__); break;
+
+static inline void EdgeMulSubT(int n, int np, const dReal *G, const dReal *x, dReal *y)
+{
+    switch (n * 8 + np) { CPGWALK_EDGE_CASES(MulSubT, G, x, y) default: dIASSERT(0); }
+}
+static inline void EdgeMulSub(int n, int np, const dReal *G, const dReal *x, dReal *y)
+{
+    switch (n * 8 + np) { CPGWALK_EDGE_CASES(MulSub, G, x, y) default: dIASSERT(0); }
+}
+static inline void NodeMul(int n, const dReal *A, const dReal *x, dReal *y)
+{
+    switch (n) { CPGWALK_NODE_CASES(MulSq, A, x, y) default: dIASSERT(0); }
+}
+static inline bool NodeInvert(int n, const dReal *a, dReal *inv, dReal sign)
+{
+    switch (n) {
+    case 1: return InvertDefinite<1>(a, inv, sign);
+    case 2: return InvertDefinite<2>(a, inv, sign);
+    case 3: return InvertDefinite<3>(a, inv, sign);
+    case 4: return InvertDefinite<4>(a, inv, sign);
+    case 5: return InvertDefinite<5>(a, inv, sign);
+    case 6: return InvertDefinite<6>(a, inv, sign);
+    default: return false;
+    }
+}
+static inline void EdgeFactorAny(int n, int np, const dReal *Dinv, const dReal *K, dReal *G, dReal *Dp)
+{
+    switch (n * 8 + np) { CPGWALK_EDGE_CASES(EdgeFactor, Dinv, K, G, Dp) default: dIASSERT(0); }
 }
 
 // ---------------------------------------------------------------- the island's structure
@@ -106,7 +220,6 @@ static bool IsForest(const dJointWithInfo1 *jointinfos, unsigned nj, unsigned nb
 }
 
 struct Tree {
-    // sizes
     unsigned nb, nj, m, nU, nB, N, nv;
     // rows
     int *rowJoint;    // m: the joint of each row
@@ -115,16 +228,13 @@ struct Tree {
     int *Urow;        // nU: the row of each index of U (grouped by joint)
     int *jU0, *jNU;   // nj: first index in U and count of a joint's U rows
     int *jb0, *jb1;   // nj: body tags (jb1 = -1: the environment)
-    // nodes: id < nb is body id, id >= nb is joint id - nb (only joints with U rows)
+    // nodes: id < nb is body id, id >= nb is joint (id - nb), only joints with U rows
     int *ord;         // N: breadth-first order from the roots
+    int *qpos;        // nb + nj: position in ord
     int *par;         // nb + nj: parent node id, -1 for a root
     int *dim, *voff;  // nb + nj: block size, offset in a node vector
-    // blocks (per node id, NMAX x NMAX each)
-    dReal *D, *Dinv, *G;
-    dReal *JU0, *JU1; // nU x 6: a U row's Jacobian for body 0 and body 1 (0 if none)
-    dReal *v, *z0, *rB, *S, *bx, *lh;
-    int *fB;
-    unsigned sskip;
+    dReal *D, *Dinv, *G;   // per node id, NMAX x NMAX each
+    dReal *JU0, *JU1;      // nU x 6: a U row's Jacobian for body 0 and body 1 (0 if none)
 };
 
 // K_xp, the coupling of node x to its parent p (dim(x) x dim(p)) into k (stride NMAX).
@@ -144,43 +254,22 @@ static void Coupling(const Tree &t, int x, int p, dReal *k)
     }
 }
 
-// v <- K^-1 v through the factorisation (K = L D L', L_px = K_px D_x^-1, G_x = D_x^-1 K_xp).
+// v <- K^-1 v through the factorisation (K = L D L', L_px = K_px D_x^-1 = G_x', G_x = D_x^-1 K_xp).
 static void Solve(const Tree &t, dReal *v)
 {
     for (int q = (int)t.N - 1; q >= 0; --q) {      // forward, leaves first: v_p -= G_x' v_x
         int x = t.ord[q], p = t.par[x];
-        if (p < 0) continue;
-        const dReal *G = t.G + (sizeint)x * NMAX * NMAX, *vx = v + t.voff[x];
-        dReal *vp = v + t.voff[p];
-        int n = t.dim[x], np = t.dim[p];
-        for (int a = 0; a < np; ++a) {
-            dReal s = 0;
-            for (int i = 0; i < n; ++i) s += G[i * NMAX + a] * vx[i];
-            vp[a] -= s;
-        }
+        if (p >= 0) EdgeMulSubT(t.dim[x], t.dim[p], t.G + (sizeint)x * NMAX * NMAX, v + t.voff[x], v + t.voff[p]);
     }
     for (unsigned q = 0; q < t.N; ++q) {           // diagonal: v_x = D_x^-1 v_x
-        int x = t.ord[q], n = t.dim[x];
-        const dReal *Di = t.Dinv + (sizeint)x * NMAX * NMAX;
-        dReal *vx = v + t.voff[x], tmp[NMAX];
-        for (int i = 0; i < n; ++i) {
-            dReal s = 0;
-            for (int k = 0; k < n; ++k) s += Di[i * NMAX + k] * vx[k];
-            tmp[i] = s;
-        }
-        for (int i = 0; i < n; ++i) vx[i] = tmp[i];
+        int x = t.ord[q];
+        dReal tmp[NMAX];
+        NodeMul(t.dim[x], t.Dinv + (sizeint)x * NMAX * NMAX, v + t.voff[x], tmp);
+        for (int i = 0; i < t.dim[x]; ++i) v[t.voff[x] + i] = tmp[i];
     }
     for (unsigned q = 0; q < t.N; ++q) {           // backward, roots first: v_x -= G_x v_p
         int x = t.ord[q], p = t.par[x];
-        if (p < 0) continue;
-        const dReal *G = t.G + (sizeint)x * NMAX * NMAX, *vp = v + t.voff[p];
-        dReal *vx = v + t.voff[x];
-        int n = t.dim[x], np = t.dim[p];
-        for (int i = 0; i < n; ++i) {
-            dReal s = 0;
-            for (int a = 0; a < np; ++a) s += G[i * NMAX + a] * vp[a];
-            vx[i] -= s;
-        }
+        if (p >= 0) EdgeMulSub(t.dim[x], t.dim[p], t.G + (sizeint)x * NMAX * NMAX, v + t.voff[p], v + t.voff[x]);
     }
 }
 
@@ -196,6 +285,43 @@ static inline void RowJ(const Tree &t, const unsigned *mindex, const dReal *J, i
     *j1 = (*b1 >= 0) ? J + ((sizeint)ofs * 2 + infom + lr) * JME__MAX : NULL;
 }
 
+// Breadth-first from root over its component (bodies and the joints with U rows), appending to
+// q[*n] and setting par; stamp[x] == gen marks this pass. false on a loop.
+static bool Bfs(const Tree &t, const int *adj0, const int *adj, int root, int *q, unsigned *n,
+                int *par, int *stamp, int gen)
+{
+    const int nb = (int)t.nb;
+    unsigned head = *n;
+    stamp[root] = gen;
+    par[root] = -1;
+    q[(*n)++] = root;
+    while (head < *n) {
+        int x = q[head++];
+        if (x < nb) {
+            for (int a = adj0[x]; a < adj0[x + 1]; ++a) {
+                int y = nb + adj[a];
+                if (y == par[x]) continue;
+                if (stamp[y] == gen) return false;
+                stamp[y] = gen;
+                par[y] = x;
+                q[(*n)++] = y;
+            }
+        }
+        else {
+            int ji = x - nb, bs[2] = {t.jb0[ji], t.jb1[ji]};
+            for (int k = 0; k < 2; ++k) {
+                int y = bs[k];
+                if (y < 0 || y == par[x]) continue;
+                if (stamp[y] == gen) return false;
+                stamp[y] = gen;
+                par[y] = x;
+                q[(*n)++] = y;
+            }
+        }
+    }
+    return true;
+}
+
 // Solves the island's LCP into lambda (m values); false when the problem is not for this solver
 // (not a forest, a pivot not definite, a findex to a row without bounds): nothing is changed then.
 static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, unsigned nb,
@@ -209,8 +335,9 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
     t.nb = nb; t.nj = nj; t.m = m;
     const unsigned NN = nb + nj;
 
-    // ---- integers
-    sc.i.resize((sizeint)4 * m + 4 * nj + 5 * NN + nb + 1 + 2 * nj + 8);
+    // ---- integers of the structure (the support lists of B come later)
+    const sizeint ni_fixed = (sizeint)4 * m + 4 * (sizeint)nj + 8 * (sizeint)NN + nb + 1 + 2 * (sizeint)nj + 2 * (sizeint)m + 2;
+    if (sc.i.size() < ni_fixed) sc.i.resize(ni_fixed);
     int *ip = &sc.i[0];
     t.rowJoint = ip; ip += m;
     t.rowB = ip; ip += m;
@@ -221,13 +348,17 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
     t.jb0 = ip; ip += nj;
     t.jb1 = ip; ip += nj;
     t.ord = ip; ip += NN;
+    t.qpos = ip; ip += NN;
     t.par = ip; ip += NN;
     t.dim = ip; ip += NN;
     t.voff = ip; ip += NN;
     int *seen = ip; ip += NN;
     int *adj0 = ip; ip += nb + 1;
     int *adj = ip; ip += 2 * nj;
-    t.fB = t.Brow;   // reassigned below (room for nB ints is taken from Urow's tail: see fB)
+    int *fB = ip; ip += m;
+    int *sStart = ip; ip += m + 1;
+    int *tmpq = ip; ip += NN;
+    int *tmppar = ip; ip += NN;
 
     // ---- classify the rows
     unsigned nU = 0, nB = 0;
@@ -249,6 +380,7 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
             }
         }
         t.jNU[ji] = (int)nU - t.jU0[ji];
+        if (t.jNU[ji] > NMAX) return false;
     }
     t.nU = nU; t.nB = nB;
     for (unsigned k = 0; k < nB; ++k) {      // a findex must name a bounded row (a contact normal)
@@ -270,63 +402,85 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
         adj[seen[t.jb0[ji]]++] = (int)ji;
         if (t.jb1[ji] >= 0) adj[seen[t.jb1[ji]]++] = (int)ji;
     }
+    // each component is rooted at its centre (the middle of a longest path), which keeps the paths
+    // from the rows' bodies to the root short: a foot is 12 nodes from the torso, 24 from the other foot
     for (unsigned x = 0; x < NN; ++x) seen[x] = 0;
     unsigned N = 0;
-    for (unsigned root = 0; root < nb; ++root) {
-        if (seen[root]) continue;
-        seen[root] = 1;
-        t.par[root] = -1;
-        unsigned head = N;
-        t.ord[N++] = (int)root;
-        while (head < N) {
-            int x = t.ord[head++];
-            if (x < (int)nb) {
-                for (int a = adj0[x]; a < adj0[x + 1]; ++a) {
-                    int y = (int)nb + adj[a];
-                    if (y == t.par[x]) continue;
-                    if (seen[y]) return false;   // a loop
-                    seen[y] = 1;
-                    t.par[y] = x;
-                    t.ord[N++] = y;
-                }
-            }
-            else {
-                int ji = x - (int)nb, bs[2] = {t.jb0[ji], t.jb1[ji]};
-                for (int k = 0; k < 2; ++k) {
-                    int y = bs[k];
-                    if (y < 0 || y == t.par[x]) continue;
-                    if (seen[y]) return false;
-                    seen[y] = 1;
-                    t.par[y] = x;
-                    t.ord[N++] = y;
-                }
-            }
-        }
+    int gen = 0;
+    for (unsigned first = 0; first < nb; ++first) {
+        if (seen[first]) continue;
+        unsigned n1 = 0;
+        if (!Bfs(t, adj0, adj, (int)first, tmpq, &n1, tmppar, seen, ++gen)) return false;
+        const int a = tmpq[n1 - 1];
+        n1 = 0;
+        if (!Bfs(t, adj0, adj, a, tmpq, &n1, tmppar, seen, ++gen)) return false;
+        int c = tmpq[n1 - 1], len = 0;
+        for (int x = c; tmppar[x] >= 0; x = tmppar[x]) len++;
+        for (int k = 0; k < len / 2; ++k) c = tmppar[c];
+        if (c >= (int)nb) c = t.jb0[c - (int)nb];
+        if (!Bfs(t, adj0, adj, c, t.ord, &N, t.par, seen, ++gen)) return false;
     }
     t.N = N;
+    for (unsigned q = 0; q < N; ++q) t.qpos[t.ord[q]] = (int)q;
     unsigned nv = 0;
     for (unsigned b = 0; b < nb; ++b) { t.dim[b] = 6; t.voff[b] = (int)nv; nv += 6; }
     for (unsigned ji = 0; ji < nj; ++ji) { t.dim[nb + ji] = t.jNU[ji]; t.voff[nb + ji] = (int)nv; nv += (unsigned)t.jNU[ji]; }
     t.nv = nv;
 
+    // ---- the support of each bounded row in the tree: its bodies and all their ancestors
+    // (y_k = L^-1 J_Bk' is zero elsewhere), listed root first
+    for (unsigned x = 0; x < NN; ++x) seen[x] = -1;
+    sizeint nsupp = 0;
+    for (unsigned k = 0; k < nB; ++k) {
+        int r = t.Brow[k], ji = t.rowJoint[r];
+        sStart[k] = (int)nsupp;
+        int starts[2] = {t.jb0[ji], t.jb1[ji]};
+        for (int s = 0; s < 2; ++s)
+            for (int x = starts[s]; x >= 0 && seen[x] != (int)k; x = t.par[x]) {
+                seen[x] = (int)k;
+                nsupp++;
+            }
+    }
+    sStart[nB] = (int)nsupp;
+    const sizeint ni_all = ni_fixed + 3 * nsupp + NN + 1;
+    if (sc.i.size() < ni_all) {    // grow, then start again (resize may move the buffer)
+        sc.i.resize(ni_all);
+        return SolveIsland(memarena, body, nb, invI, jointinfos, nj, mindex, m, J, pairsRhsCfm, pairsLoHi, findex, lambda);
+    }
+    int *sNode = &sc.i[ni_fixed];
+    int *bucket = sNode + nsupp, *rowOf = bucket + nsupp, *bucket0 = rowOf + nsupp;   // bucket0: NN + 1
+    for (unsigned x = 0; x < NN; ++x) seen[x] = -1;
+    for (unsigned k = 0; k < nB; ++k) {
+        int r = t.Brow[k], ji = t.rowJoint[r], *list = sNode + sStart[k], n = 0;
+        int starts[2] = {t.jb0[ji], t.jb1[ji]};
+        for (int s = 0; s < 2; ++s)
+            for (int x = starts[s]; x >= 0 && seen[x] != (int)k; x = t.par[x]) {
+                seen[x] = (int)k;
+                int at = n++;                           // insertion sort by position, root first
+                while (at > 0 && t.qpos[list[at - 1]] > t.qpos[x]) { list[at] = list[at - 1]; at--; }
+                list[at] = x;
+            }
+    }
+
     // ---- doubles
     const unsigned sskip = dPAD(nB);
-    t.sskip = sskip;
-    sc.r.resize((sizeint)3 * NN * NMAX * NMAX + (sizeint)12 * nU + 2 * nv + 2 * nB + (sizeint)nB * sskip
-                + (sizeint)PBX__MAX * nB + (sizeint)PLH__MAX * nB + (nB + 1) / 2 + 8);
+    const sizeint nd = (sizeint)3 * NN * NMAX * NMAX + (sizeint)12 * nU + 2 * (sizeint)nv + nB
+        + (sizeint)nB * sskip + (sizeint)PBX__MAX * nB + (sizeint)PLH__MAX * nB + 2 * NMAX * nsupp + 8;
+    if (sc.r.size() < nd) sc.r.resize(nd);
     dReal *rp = &sc.r[0];
     t.D = rp; rp += (sizeint)NN * NMAX * NMAX;
     t.Dinv = rp; rp += (sizeint)NN * NMAX * NMAX;
     t.G = rp; rp += (sizeint)NN * NMAX * NMAX;
     t.JU0 = rp; rp += (sizeint)6 * nU;
     t.JU1 = rp; rp += (sizeint)6 * nU;
-    t.v = rp; rp += nv;
-    t.z0 = rp; rp += nv;
-    t.rB = rp; rp += nB;
-    t.S = rp; rp += (sizeint)nB * sskip;
-    t.bx = rp; rp += (sizeint)PBX__MAX * nB;
-    t.lh = rp; rp += (sizeint)PLH__MAX * nB;
-    t.fB = (int *)(void *)rp;   // nB ints in the tail (room for them reserved above)
+    dReal *v = rp; rp += nv;
+    dReal *z0 = rp; rp += nv;
+    dReal *rB = rp; rp += nB;
+    dReal *S = rp; rp += (sizeint)nB * sskip;
+    dReal *bx = rp; rp += (sizeint)PBX__MAX * nB;
+    dReal *lh = rp; rp += (sizeint)PLH__MAX * nB;
+    dReal *sY = rp; rp += (sizeint)NMAX * nsupp;
+    dReal *sW = rp; rp += (sizeint)NMAX * nsupp;
 
     // ---- gather the U rows' Jacobians
     for (unsigned u = 0; u < nU; ++u) {
@@ -347,12 +501,11 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
         if (x < (int)nb) {
             const dReal mass = REAL(1.0) / body[x]->invMass;   // M as ODE's M^-1 has it
             D[0 * NMAX + 0] = D[1 * NMAX + 1] = D[2 * NMAX + 2] = mass;
-            dReal a[NMAX * NMAX], l[NMAX * NMAX], inertia[NMAX * NMAX];
+            dReal a[NMAX * NMAX], inertia[NMAX * NMAX];
             const dReal *ii = invI + (sizeint)x * dM3E__MAX;
             for (int r = 0; r < 3; ++r)
                 for (int c = 0; c < 3; ++c) a[r * NMAX + c] = ii[r * dV3E__MAX + c];
-            if (!Chol(a, l, 3)) return false;
-            CholInverse(l, inertia, 3, REAL(1.0));
+            if (!InvertDefinite<3>(a, inertia, REAL(1.0))) return false;
             for (int r = 0; r < 3; ++r)
                 for (int c = 0; c < 3; ++c) D[(3 + r) * NMAX + 3 + c] = inertia[r * NMAX + c];
         }
@@ -366,112 +519,119 @@ static bool SolveIsland(dxWorldProcessMemArena *memarena, dxBody *const *body, u
     // ---- block LDL', leaves first
     for (int q = (int)N - 1; q >= 0; --q) {
         int x = t.ord[q], n = t.dim[x], p = t.par[x];
-        dReal *D = t.D + (sizeint)x * NMAX * NMAX, *Di = t.Dinv + (sizeint)x * NMAX * NMAX;
-        dReal l[NMAX * NMAX];
-        if (x < (int)nb) {
-            if (!Chol(D, l, n)) return false;
-            CholInverse(l, Di, n, REAL(1.0));
-        }
-        else {   // a joint's pivot is negative definite: factor -D
-            dReal a[NMAX * NMAX];
-            for (int k = 0; k < NMAX * NMAX; ++k) a[k] = -D[k];
-            if (!Chol(a, l, n)) return false;
-            CholInverse(l, Di, n, REAL(-1.0));
-        }
+        dReal *Di = t.Dinv + (sizeint)x * NMAX * NMAX;
+        // a body's pivot is positive definite, a joint's negative definite
+        if (!NodeInvert(n, t.D + (sizeint)x * NMAX * NMAX, Di, x < (int)nb ? REAL(1.0) : REAL(-1.0))) return false;
         if (p < 0) continue;
-        int np = t.dim[p];
         dReal K[NMAX * NMAX];
         Coupling(t, x, p, K);
-        dReal *G = t.G + (sizeint)x * NMAX * NMAX, *Dp = t.D + (sizeint)p * NMAX * NMAX;
-        for (int i = 0; i < n; ++i)            // G = D_x^-1 K_xp
-            for (int a = 0; a < np; ++a) {
-                dReal s = 0;
-                for (int k = 0; k < n; ++k) s += Di[i * NMAX + k] * K[k * NMAX + a];
-                G[i * NMAX + a] = s;
-            }
-        for (int a = 0; a < np; ++a)           // D_p -= K_xp' G
-            for (int c = 0; c <= a; ++c) {
-                dReal s = 0;
-                for (int k = 0; k < n; ++k) s += K[k * NMAX + a] * G[k * NMAX + c];
-                Dp[a * NMAX + c] -= s;
-                if (c != a) Dp[c * NMAX + a] -= s;
-            }
+        EdgeFactorAny(n, t.dim[p], Di, K, t.G + (sizeint)x * NMAX * NMAX, t.D + (sizeint)p * NMAX * NMAX);
     }
 
     // ---- rhs_B' = rhs_B - A_BU A_UU^-1 rhs_U: K [z; x] = [0; -rhs_U] gives rhs_B + J_B z
-    for (unsigned k = 0; k < nv; ++k) t.z0[k] = 0;
-    for (unsigned u = 0; u < nU; ++u)
-        t.z0[t.voff[nb + t.rowJoint[t.Urow[u]]] + (int)u - t.jU0[t.rowJoint[t.Urow[u]]]] =
-            -(pairsRhsCfm + (sizeint)t.Urow[u] * RCE__RHS_CFM_MAX)[RCE_RHS];
-    Solve(t, t.z0);
+    for (unsigned k = 0; k < 6 * nb; ++k) z0[k] = 0;
+    for (unsigned u = 0; u < nU; ++u) z0[6 * nb + u] = -(pairsRhsCfm + (sizeint)t.Urow[u] * RCE__RHS_CFM_MAX)[RCE_RHS];
+    Solve(t, z0);
     for (unsigned k = 0; k < nB; ++k) {
         const dReal *j0, *j1;
         int b0, b1, r = t.Brow[k];
         RowJ(t, mindex, J, r, &j0, &j1, &b0, &b1);
         dReal s = (pairsRhsCfm + (sizeint)r * RCE__RHS_CFM_MAX)[RCE_RHS];
-        for (int c = 0; c < 6; ++c) s += j0[c] * t.z0[t.voff[b0] + c];
-        if (j1 != NULL) for (int c = 0; c < 6; ++c) s += j1[c] * t.z0[t.voff[b1] + c];
-        t.rB[k] = s;
+        for (int c = 0; c < 6; ++c) s += j0[c] * z0[6 * b0 + c];
+        if (j1 != NULL) for (int c = 0; c < 6; ++c) s += j1[c] * z0[6 * b1 + c];
+        rB[k] = s;
     }
 
-    // ---- S = J_B P J_B' + C_B, one column per solve of K [z; x] = [J_B' e_k; 0]
+    // ---- S = J_B P J_B' + C_B = Y' D^-1 Y with Y = L^-1 [J_B'; 0]: each column of Y lives on its
+    // row's support (the paths from its bodies to the root), so only those nodes are visited
+    int *slot = seen;                                  // node -> index in the current support
     for (unsigned k = 0; k < nB; ++k) {
         const dReal *j0, *j1;
         int b0, b1;
         RowJ(t, mindex, J, t.Brow[k], &j0, &j1, &b0, &b1);
-        for (unsigned q = 0; q < nv; ++q) t.v[q] = 0;
-        for (int c = 0; c < 6; ++c) t.v[t.voff[b0] + c] += j0[c];
-        if (j1 != NULL) for (int c = 0; c < 6; ++c) t.v[t.voff[b1] + c] += j1[c];
-        Solve(t, t.v);
-        for (unsigned i = k; i < nB; ++i) {
-            const dReal *i0, *i1;
-            int c0, c1;
-            RowJ(t, mindex, J, t.Brow[i], &i0, &i1, &c0, &c1);
-            dReal s = 0;
-            for (int c = 0; c < 6; ++c) s += i0[c] * t.v[t.voff[c0] + c];
-            if (i1 != NULL) for (int c = 0; c < 6; ++c) s += i1[c] * t.v[t.voff[c1] + c];
-            t.S[(sizeint)i * sskip + k] = s;
-            t.S[(sizeint)k * sskip + i] = s;
+        const int *list = sNode + sStart[k], n = sStart[k + 1] - sStart[k];
+        dReal *Y = sY + (sizeint)NMAX * sStart[k], *W = sW + (sizeint)NMAX * sStart[k];
+        for (int a = 0; a < n; ++a) {
+            slot[list[a]] = a;
+            for (int c = 0; c < NMAX; ++c) Y[a * NMAX + c] = 0;
         }
-        t.S[(sizeint)k * sskip + k] += (pairsRhsCfm + (sizeint)t.Brow[k] * RCE__RHS_CFM_MAX)[RCE_CFM];
+        for (int c = 0; c < 6; ++c) Y[slot[b0] * NMAX + c] += j0[c];
+        if (j1 != NULL) for (int c = 0; c < 6; ++c) Y[slot[b1] * NMAX + c] += j1[c];
+        for (int a = n - 1; a >= 0; --a) {             // forward, leaves first
+            int x = list[a], p = t.par[x];
+            if (p >= 0) EdgeMulSubT(t.dim[x], t.dim[p], t.G + (sizeint)x * NMAX * NMAX, Y + a * NMAX, Y + slot[p] * NMAX);
+        }
+        for (int a = 0; a < n; ++a) {               // W = D^-1 Y, zero-padded to NMAX like Y
+            const int d = t.dim[list[a]];
+            NodeMul(d, t.Dinv + (sizeint)list[a] * NMAX * NMAX, Y + a * NMAX, W + a * NMAX);
+            for (int c = d; c < NMAX; ++c) W[a * NMAX + c] = 0;
+        }
+    }
+    // S_ik = sum over the nodes x both supports hold of y_i(x) . D_x^-1 y_k(x): node by node, over
+    // the rows whose paths meet at x (all of them at the root, a leg's at its joints)
+    int *cursor = seen;
+    for (unsigned x = 0; x < NN; ++x) bucket0[x + 1] = 0;
+    bucket0[0] = 0;
+    for (sizeint e = 0; e < nsupp; ++e) bucket0[sNode[e] + 1]++;
+    for (unsigned x = 0; x < NN; ++x) bucket0[x + 1] += bucket0[x];
+    for (unsigned x = 0; x < NN; ++x) cursor[x] = bucket0[x];
+    for (unsigned k = 0; k < nB; ++k)
+        for (int e = sStart[k]; e < sStart[k + 1]; ++e) {
+            bucket[cursor[sNode[e]]++] = e;     // rows in increasing k within a bucket
+            rowOf[e] = (int)k;
+        }
+    for (unsigned k = 0; k < nB; ++k)
+        for (unsigned i = 0; i <= k; ++i) S[(sizeint)k * sskip + i] = 0;
+    for (unsigned x = 0; x < NN; ++x) {
+        const int *bx0 = bucket + bucket0[x], nbx = bucket0[x + 1] - bucket0[x];
+        for (int ia = 0; ia < nbx; ++ia) {
+            const dReal *Ya = sY + (sizeint)NMAX * bx0[ia];
+            dReal *Srow = S + (sizeint)rowOf[bx0[ia]] * sskip;
+            for (int ib = 0; ib <= ia; ++ib) {
+                const dReal *Wb = sW + (sizeint)NMAX * bx0[ib];
+                dReal sum = 0;
+                CPGWALK_UNROLL
+                for (int c = 0; c < NMAX; ++c) sum += Ya[c] * Wb[c];   // zero beyond dim(x): exact
+                Srow[rowOf[bx0[ib]]] += sum;
+            }
+        }
+    }
+    for (unsigned k = 0; k < nB; ++k) {
+        for (unsigned i = 0; i < k; ++i) S[(sizeint)i * sskip + k] = S[(sizeint)k * sskip + i];
+        S[(sizeint)k * sskip + k] += (pairsRhsCfm + (sizeint)t.Brow[k] * RCE__RHS_CFM_MAX)[RCE_CFM];
     }
 
     // ---- the bounded rows' LCP by ODE's Dantzig solver
     bool any_findex = false;
     for (unsigned k = 0; k < nB; ++k) {
         int r = t.Brow[k];
-        t.bx[k * PBX__MAX + PBX_B] = t.rB[k];
-        t.bx[k * PBX__MAX + PBX_X] = 0;
-        t.lh[k * PLH__MAX + PLH_LO] = (pairsLoHi + (sizeint)r * LHE__LO_HI_MAX)[LHE_LO];
-        t.lh[k * PLH__MAX + PLH_HI] = (pairsLoHi + (sizeint)r * LHE__LO_HI_MAX)[LHE_HI];
-        t.fB[k] = findex[r] >= 0 ? t.rowB[findex[r]] : -1;
-        if (t.fB[k] >= 0) any_findex = true;
+        bx[k * PBX__MAX + PBX_B] = rB[k];
+        bx[k * PBX__MAX + PBX_X] = 0;
+        lh[k * PLH__MAX + PLH_LO] = (pairsLoHi + (sizeint)r * LHE__LO_HI_MAX)[LHE_LO];
+        lh[k * PLH__MAX + PLH_HI] = (pairsLoHi + (sizeint)r * LHE__LO_HI_MAX)[LHE_HI];
+        fB[k] = findex[r] >= 0 ? t.rowB[findex[r]] : -1;
+        if (fB[k] >= 0) any_findex = true;
     }
     if (nB > 0) {
         BEGIN_STATE_SAVE(memarena, reducedstate) {
-            dxSolveLCP(memarena, nB, t.S, t.bx, NULL, 0, t.lh, any_findex ? t.fB : NULL);
+            dxSolveLCP(memarena, nB, S, bx, NULL, 0, lh, any_findex ? fB : NULL);
         } END_STATE_SAVE(memarena, reducedstate);
     }
 
     // ---- lambda_U: K [z; lambda_U] = [-J_B' lambda_B; -rhs_U]
-    for (unsigned q = 0; q < nv; ++q) t.v[q] = 0;
-    for (unsigned u = 0; u < nU; ++u)
-        t.v[t.voff[nb + t.rowJoint[t.Urow[u]]] + (int)u - t.jU0[t.rowJoint[t.Urow[u]]]] =
-            -(pairsRhsCfm + (sizeint)t.Urow[u] * RCE__RHS_CFM_MAX)[RCE_RHS];
+    for (unsigned q = 0; q < 6 * nb; ++q) v[q] = 0;
+    for (unsigned u = 0; u < nU; ++u) v[6 * nb + u] = -(pairsRhsCfm + (sizeint)t.Urow[u] * RCE__RHS_CFM_MAX)[RCE_RHS];
     for (unsigned k = 0; k < nB; ++k) {
         const dReal *j0, *j1;
         int b0, b1;
-        const dReal lk = t.bx[k * PBX__MAX + PBX_X];
+        const dReal lk = bx[k * PBX__MAX + PBX_X];
         RowJ(t, mindex, J, t.Brow[k], &j0, &j1, &b0, &b1);
-        for (int c = 0; c < 6; ++c) t.v[t.voff[b0] + c] -= lk * j0[c];
-        if (j1 != NULL) for (int c = 0; c < 6; ++c) t.v[t.voff[b1] + c] -= lk * j1[c];
+        for (int c = 0; c < 6; ++c) v[6 * b0 + c] -= lk * j0[c];
+        if (j1 != NULL) for (int c = 0; c < 6; ++c) v[6 * b1 + c] -= lk * j1[c];
     }
-    Solve(t, t.v);
-    for (unsigned k = 0; k < nB; ++k) lambda[t.Brow[k]] = t.bx[k * PBX__MAX + PBX_X];
-    for (unsigned u = 0; u < nU; ++u) {
-        int r = t.Urow[u], ji = t.rowJoint[r];
-        lambda[r] = t.v[t.voff[nb + ji] + (int)u - t.jU0[ji]];
-    }
+    Solve(t, v);
+    for (unsigned k = 0; k < nB; ++k) lambda[t.Brow[k]] = bx[k * PBX__MAX + PBX_X];
+    for (unsigned u = 0; u < nU; ++u) lambda[t.Urow[u]] = v[6 * nb + u];
     for (unsigned r = 0; r < m; ++r)
         if (!(dFabs(lambda[r]) < dInfinity)) return false;   // also a NaN
     return true;
@@ -529,7 +689,7 @@ static void dxTreeLCP_Decide(dxStepperLocalContext *lc, const dxStepperProcessin
     if (mode == dTREE_LCP_DANTZIG || m == 0 || cc->m_stepperAllowedThreads != 1) return;
     if (!cpgwalk_tree::IsForest(lc->m_jointinfos, lc->m_nj, cc->m_islandBodiesCount)) return;
     lc->m_tree = 1;
-    lc->m_skipA = (mode == dTREE_LCP_TREE) ? 1 : 0;
+    lc->m_skipA = (mode == dTREE_LCP_CHECK) ? 0 : 1;
 }
 
 // Stage 3: lambda into pairsRhsLambda (the cfm slots), by the tree solver or ODE's.
@@ -542,7 +702,7 @@ static void dxTreeLCP_Stage3(dxWorldProcessMemArena *memarena, const dxStepperPr
     dReal *pairsRhsLambda = lc->m_pairsRhsCfm;
     std::vector<dReal> &lam = cpgwalk_tree::tl_scratch.lambda;
     lam.resize(m);
-    const bool ok = cpgwalk_tree::SolveIsland(memarena, cc->m_islandBodiesStart, cc->m_islandBodiesCount,
+    const bool ok = world->tree_lcp_mode != dTREE_LCP_REFUSE && cpgwalk_tree::SolveIsland(memarena, cc->m_islandBodiesStart, cc->m_islandBodiesCount,
         lc->m_invI, lc->m_jointinfos, lc->m_nj, lc->m_mindex, m, lc->m_J, lc->m_pairsRhsCfm,
         lc->m_pairsLoHi, lc->m_findex, &lam[0]);
     if (ok && lc->m_skipA) {
@@ -576,7 +736,7 @@ static void dxTreeLCP_Stage3(dxWorldProcessMemArena *memarena, const dxStepperPr
 void dWorldSetTreeLCP(dWorldID w, int mode)
 {
     dAASSERT(w);
-    dUASSERT(mode >= dTREE_LCP_DANTZIG && mode <= dTREE_LCP_CHECK, "bad tree LCP mode");
+    dUASSERT(mode >= dTREE_LCP_DANTZIG && mode <= dTREE_LCP_REFUSE, "bad tree LCP mode");
     w->tree_lcp_mode = mode;
 }
 
