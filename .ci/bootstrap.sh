@@ -3,7 +3,7 @@
 #   1. the Debian packages that are missing (compilers, ODE, Eigen, QEMU, valgrind, ...);
 #   2. a .venv from the pinned requirements.txt (rebuilt only when requirements.txt changes);
 #   3. the project's ODE (sim/ode/build_ode.sh: Debian's ODE 0.16.2 source with the tree LCP solver,
-#      about 1-2 min once, then cached by its recipe's hash in build/ode/).
+#      68 s user + 8 s system CPU once, ~40 s on 2 free cores, then cached by its recipe's hash in build/ode/).
 # Called by every make target that needs it; safe to run again and again.
 set -euo pipefail
 cd "$(dirname "$0")/.."
