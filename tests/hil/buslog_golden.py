@@ -56,21 +56,23 @@ def scenarios(tmp: Path, port: int) -> list[tuple[str, Callable[[], tuple[Path, 
 
     def demo_learn() -> tuple[Path, dict[str, Any]]:
         import dataclasses
-        from hil import demo
-        o = demo.DemoOptions(out=tmp / "demo", bus="udp", port=port, progress=False,
-                             peer_timeout_s=ROBUST["peer_timeout_s"])
-        run_cfg = demo._run_cfg
+        from hil import demo_learn as stage
+        from hil.demo_options import DemoOptions
+        from hil.demo_teacher import _teacher, cpg_teacher, teacher_loop, teacher_reflex
+        o = DemoOptions(out=tmp / "demo", bus="udp", port=port, progress=False,
+                        peer_timeout_s=ROBUST["peer_timeout_s"])
+        run_cfg = stage._run_cfg
         # the demo's runs take the default SYNC retry; here the generous one (the frames do not change)
-        demo._run_cfg = lambda *a, **kw: dataclasses.replace(run_cfg(*a, **kw), retry_s=ROBUST["retry_s"],
-                                                             pictures=False, fw_args=run_cfg(*a, **kw).fw_args + FW_ROBUST)
-        src = demo._teacher(o.teacher)
-        tch, taught, _ = demo.cpg_teacher(src, o.out)
-        o = dataclasses.replace(o, teacher=taught, servo_kp=demo.teacher_servo_kp(src),
-                                heading_reflex=demo.teacher_reflex(src))
+        stage._run_cfg = lambda *a, **kw: dataclasses.replace(run_cfg(*a, **kw), retry_s=ROBUST["retry_s"],
+                                                              pictures=False, fw_args=run_cfg(*a, **kw).fw_args + FW_ROBUST)
+        src = _teacher(o.teacher)
+        tch, taught, _ = cpg_teacher(src, o.out)
+        # as hil.demo.prepare() sets them: the teacher as taught, its servo loop and its reflex
+        o = dataclasses.replace(o, teacher=taught, loop=teacher_loop(src), heading_reflex=teacher_reflex(src))
         try:
-            L = demo.learn(o, tch)
+            L = stage.learn(o, tch)
         finally:
-            demo._run_cfg = run_cfg
+            stage._run_cfg = run_cfg
         return o.out / "learn" / "bus.log", L.summary
 
     return [("stand_5s", hil("stand", scenario="stand", seconds=5.0)),
