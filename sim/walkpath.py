@@ -1,11 +1,14 @@
 """The torso path of a replayed gait, recorded once as test data, so that a change to the simulator's
 speed (ODE's build, the step's C layer) can be shown not to move the physics.
 
-    python -m sim.walkpath record --out tests/sim/data/walk6_path.csv   # writes the reference
-    python -m sim.walkpath compare tests/sim/data/walk6_path.csv        # today's path against it
+    python -m sim.walkpath record --out tests/sim/data/example_walk6_path.csv   # writes the reference
+    python -m sim.walkpath compare tests/sim/data/example_walk6_path.csv        # today's path against it
 
-The replay is `python -m sim replay teachers/walk6.csv` (server loop, ramp 0.5 s, looped, 10 s),
-i.e. exactly the rows of targets the CLI computes, with ODE's own LCP solver (WorldOptions.lcp =
+The gait is the committed open-loop example, sim/examples/example_walk6.csv (`python -m
+sim.example_gait --check` keeps it current), not the default teacher: retuning a teacher must not
+move the simulator's reference path. The replay is `python -m sim replay sim/examples/example_walk6.csv`
+(server loop, the posture from the start, the swing ramped in over 0.5 s, looped, 10 s), i.e. exactly
+the rows of targets and the settle posture the CLI computes, with ODE's own LCP solver (WorldOptions.lcp =
 "dantzig", rcssserver3d's), which any build of ODE 0.16.2 without fast-math computes bit for bit
 (Debian's and the project's, tests/sim/test_walk_path.py); `compare` also plays it with the tree
 solver. The file holds the torso position and quaternion after every step at full precision (repr
@@ -22,11 +25,11 @@ import numpy as np
 
 from sim.options import WorldOptions
 from sim.record import Recorder
-from sim.trajectory import read_trajectory
+from sim.trajectory import ramp_amplitude, read_trajectory
 from sim.world import World
 
 REPO = Path(__file__).resolve().parent.parent
-TEACHER = REPO / "teachers" / "walk6.csv"
+TEACHER = REPO / "sim" / "examples" / "example_walk6.csv"
 SECONDS = 10.0
 RAMP_S = 0.5                       # the CLI's default --ramp
 COLUMNS = ("t", "x", "y", "z", "qw", "qx", "qy", "qz")
@@ -43,9 +46,9 @@ def replay_path(teacher: Path = TEACHER, seconds: float = SECONDS, options: Worl
     tr = read_trajectory(teacher, w.joint_names)
     n = int(round(seconds / w.options.dt))
     times = (np.arange(n) + 1) * w.options.dt
-    targets = tr.targets(w.joint_names, times, loop=True)
-    targets *= np.clip(times / RAMP_S, 0, 1)[:, None]
-    w.reset()
+    posture = tr.offset_targets(w.joint_names)
+    targets = ramp_amplitude(tr.targets(w.joint_names, times, loop=True), posture, times, RAMP_S)
+    w.reset(targets=posture)
     rec = Recorder()
     w.record(rec)
     w.step(n, targets=targets)
@@ -129,8 +132,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.cmd == "record":
         rows = replay_path(options=WorldOptions(lcp="dantzig"))
         write_path(a.out, rows, {
-            "command": f"python -m sim.walkpath record --out {a.out}",
-            "replay": f"python -m sim replay {TEACHER.relative_to(REPO)} --seconds {SECONDS:g} (ramp {RAMP_S} s, looped, "
+            "command": ("CPGWALK_ODE=debian " if ode_build().startswith("Debian") else "")
+                       + f"python -m sim.walkpath record --out {a.out}",
+            "replay": f"python -m sim replay {TEACHER.relative_to(REPO)} --seconds {SECONDS:g} (swing ramp {RAMP_S} s, looped, "
                       "default WorldOptions but lcp='dantzig')",
             "ode": ode_build(),
             "ode_configuration": ode_configuration()})

@@ -6,7 +6,9 @@ every frame on the wire as it was.
     python -m tests.hil.buslog_golden check digests.json          # after: exit 1 on any difference
     python -m tests.hil.buslog_golden check tests/hil/buslog_golden.json   # the recorded ones
 
-tests/hil/buslog_golden.json was recorded at 2618105 (before the C fast path of sim/bus/fastpath.py);
+tests/hil/buslog_golden.json was recorded at d70c8c4 (after the C fast path of sim/bus/fastpath.py, the server agent
+loop, the tree LCP solver and the retuned walk6; the C path's logs were first shown equal to those of
+2618105, before it);
 CPGWALK_BUS_FAST=0 runs the Python path, so both paths can be checked against it.
 
 Run it in a private network namespace (`unshare -rn sh -c 'ip link set lo up && ...'`). The

@@ -74,7 +74,7 @@ def test_replay_bad_file_is_one_line_and_exit_2(tmp_path: Path) -> None:
     bad.write_text("t,rlj3\n0,0.1\n0.1,oops\n")
     out = _sim("replay", str(bad), "--out", str(tmp_path / "o"))
     assert out.returncode == 2
-    assert out.stderr.strip().count("\n") == 0 and "bad.csv:3: not a number: 'oops'" in out.stderr
+    assert out.stderr.strip().count("\n") == 0 and "bad.csv:3: rlj3: 'oops' is not a number" in out.stderr
     assert not (tmp_path / "o").exists()
 
 

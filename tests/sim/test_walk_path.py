@@ -1,5 +1,6 @@
-"""The 10 s replay of teachers/walk6.csv against its torso path recorded before the speed work
-(tests/sim/data/walk6_path.csv, `python -m sim.walkpath record`, Debian's libode).
+"""The 10 s replay of the example gait (sim/examples/example_walk6.csv) against its torso path
+recorded on Debian's libode (tests/sim/data/example_walk6_path.csv, `CPGWALK_ODE=debian python -m
+sim.walkpath record`).
 
 What can honestly be held: with ODE's own LCP solver (lcp="dantzig") any build of ODE 0.16.2 that
 keeps IEEE arithmetic (no fast-math, no FMA contraction: Debian's -O2 and the project's build) gives
@@ -19,7 +20,7 @@ import pytest
 from sim.options import WorldOptions
 from sim.walkpath import WalkPathError, deviation, read_path, replay_path
 
-DATA = Path(__file__).resolve().parent / "data" / "walk6_path.csv"
+DATA = Path(__file__).resolve().parent / "data" / "example_walk6_path.csv"
 
 
 @pytest.fixture(scope="module")
