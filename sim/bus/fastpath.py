@@ -12,7 +12,6 @@ build is never loaded; it is built in a private directory under build/py/ and re
 """
 from __future__ import annotations
 
-import hashlib
 import importlib.machinery
 import importlib.util
 import os
@@ -22,6 +21,8 @@ import tempfile
 from pathlib import Path
 from types import ModuleType
 from typing import Any, Optional
+
+from sim.base.cbuild import content_tag
 
 HERE = Path(__file__).resolve().parent
 CSRC = HERE / "csrc"
@@ -62,14 +63,8 @@ int bf_tx_flush(bf_udp_t *u, bf_log_t *log, double ts);
 
 
 def _digest() -> str:
-    h = hashlib.sha256()
-    for part in (CDEF.encode(), " ".join(CFLAGS).encode(), sys.version.encode()):
-        h.update(part)
-    for p in sorted(CSRC.iterdir()):
-        if p.suffix in (".c", ".h"):
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
-    return h.hexdigest()[:16]
+    """The module's name tag: its C sources, the cdef, the flags, the compiler and the platform."""
+    return content_tag((p for p in CSRC.iterdir() if p.suffix in (".c", ".h")), CDEF, tuple(CFLAGS))
 
 
 def module_name() -> str:
