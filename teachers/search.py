@@ -439,7 +439,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--target-speed-limit", type=float, default=TARGET_SPEED_LIMIT,
                     help=f"bound on the teacher's target speed, rad/s (default {TARGET_SPEED_LIMIT:.4f}, 5x the motor "
                          "limit: the servo clamps the joint; the motor limit 6.1395 asks for followable targets)")
-    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX",
+    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX[,GAIN_Y]",
                     help="walk every rollout with the controller's heading reflex (teachers.heading), e.g. 0.5,0.5,0.1; "
                          "the teacher file records it, and the HIL configures the firmware with it")
     ap.add_argument("--no-progress", action="store_true")

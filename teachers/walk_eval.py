@@ -289,7 +289,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--agent-loop", choices=("server", "in-step"), default=None,
                     help="the simulator's servo loop (default: the file's open_loop.agent_loop; files that name none "
                          "were measured in-step; no open_loop at all: the server's)")
-    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX",
+    ap.add_argument("--heading-reflex", metavar="GAIN,GAIN_I,U_MAX[,GAIN_Y]",
                     help="walk with this heading reflex (default: the file's heading_reflex metadata, if any)")
     ap.add_argument("--no-reflex", action="store_true", help="walk open loop even if the file has a heading reflex")
     ap.add_argument("--json", action="store_true", help="print the summary as JSON too")

@@ -38,10 +38,12 @@ void host_cli_usage(FILE *to)
         "  --nv-dir DIR             where store/load commands keep learned parameters\n"
         "  --learn                  start learning at once (otherwise wait for CTRL_CMD learn)\n"
         "  --load SLOT              load learned parameters from --nv-dir slot 0..3 and free-run\n"
-        "  --heading-reflex GAIN,GAIN_I,U_MAX   turn a foot out on rlj1/llj1 against the heading\n"
-        "                           integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
-        "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad,\n"
-        "                           decimal numbers, e.g. 0.5,0.5,0.1 (default off)\n"
+        "  --heading-reflex GAIN,GAIN_I,U_MAX[,GAIN_Y]   turn a foot out on rlj1/llj1 against the\n"
+        "                           heading integrated from IMU_GYRO z (teachers/heading.py): gains in\n"
+        "                           rad/rad and rad/(rad s), 0..64, largest toe-out U_MAX 0..0.5 rad;\n"
+        "                           GAIN_Y (1/s, 0..64, default 0) steers the heading to -GAIN_Y times\n"
+        "                           its integral (holds the line); decimal numbers, e.g. 0.5,0.5,0.1\n"
+        "                           (default off)\n"
         "  --canopen-boot full|enable|none   start-up of the drives (firmware/canopen/README.md): full =\n"
         "                           NMT reset, boot-up wait, SDO configuration read back, CiA 402\n"
         "                           enable, NMT start (default); enable = without the configuration\n"
@@ -88,7 +90,7 @@ static int parse_long(const char *opt, const char *s, long lo, long hi, long *ou
  * 1 / (5^n 2^(frac+1)), is 6 times half a double's ulp or more at every value up to the limits (64
  * in Q7.24, 0.5 in Q4.27). tests/bus/test_host_cli.py holds it against the outputs of the integer
  * parser this replaced and against an exact model. The one new refusal, 128 characters and more,
- * changes no accepted option: --heading-reflex takes at most 127 for all three numbers. */
+ * changes no accepted option: --heading-reflex takes at most 127 for all its numbers. */
 int host_cli_decimal(const char *s, unsigned frac, int32_t max_fixed, int32_t *out)
 {
     char buf[128], *end;
@@ -135,31 +137,32 @@ int host_cli_decimal(const char *s, unsigned frac, int32_t max_fixed, int32_t *o
     return 0;
 }
 
-/* --heading-reflex GAIN,GAIN_I,U_MAX -> cfg->hdg */
+/* --heading-reflex GAIN,GAIN_I,U_MAX[,GAIN_Y] -> cfg->hdg (GAIN_Y, the line-holding term, 0 if absent) */
 static int parse_heading(const char *opt, const char *s, hdg_config_t *h)
 {
-    static const char *const names[3] = {"GAIN", "GAIN_I", "U_MAX"};
-    char buf[128], *part[3], *comma;
-    int32_t v[3];
-    unsigned k;
+    static const char *const names[4] = {"GAIN", "GAIN_I", "U_MAX", "GAIN_Y"};
+    char buf[128], *part[4], *comma;
+    int32_t v[4] = {0, 0, 0, 0};
+    unsigned k, n;
     if (strlen(s) >= sizeof buf) {
         host_say("error", "option %s: '%s' is too long", opt, s);
         return -1;
     }
     strcpy(buf, s);
     part[0] = buf;
-    for (k = 1u; k < 3u; k++) {
+    for (k = 1u; k < 4u; k++) {
         comma = strchr(part[k - 1u], ',');
         if (comma == NULL)
             break;
         *comma = '\0';
         part[k] = comma + 1;
     }
-    if (k < 3u || strchr(part[2], ',') != NULL) {
-        host_say("error", "option %s: '%s' is not GAIN,GAIN_I,U_MAX (three decimal numbers, e.g. 0.5,0.5,0.1)", opt, s);
+    n = k;
+    if (n < 3u || strchr(part[n - 1u], ',') != NULL) {
+        host_say("error", "option %s: '%s' is not GAIN,GAIN_I,U_MAX[,GAIN_Y] (three or four decimal numbers, e.g. 0.5,0.5,0.1)", opt, s);
         return -1;
     }
-    for (k = 0u; k < 3u; k++) {
+    for (k = 0u; k < n; k++) {
         const int is_u = k == 2u;
         if (host_cli_decimal(part[k], is_u ? 27u : 24u, is_u ? HDG_U_MAX_MAX_Q27 : HDG_GAIN_MAX_Q24, &v[k]) < 0) {
             host_say("error", "option %s: %s '%s' is not a decimal number in %s", opt, names[k], part[k],
@@ -169,6 +172,7 @@ static int parse_heading(const char *opt, const char *s, hdg_config_t *h)
     }
     h->gain_q24 = v[0];
     h->gain_i_q24 = v[1];
+    h->gain_y_q24 = v[3];
     h->u_max_q27 = v[2];
     return 0;
 }

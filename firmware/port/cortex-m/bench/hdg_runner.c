@@ -48,6 +48,7 @@ int main(void)
     cfg.gain_i_q24 = 1 << 23;   /* 0.5 */
     cfg.u_max_q27 = 13421773;   /* 0.1 rad */
     cfg.tick_us = 20000u;
+    cfg.gain_y_q24 = 0;         /* the PI on the heading (the golden figures) */
     if (hdg_init(&hdg, &cfg) != HDG_OK) {
         cm_sh_write0("hdg: init refused\n");
         return 1;
