@@ -40,7 +40,7 @@ def quantised(text: str) -> HeadingParams:
     """The parameters as the firmware holds them (gains Q7.24, u_max Q4.27)."""
     p = HeadingParams.parse(text)
     return HeadingParams(round(p.gain * 2**24) / 2**24, round(p.gain_i * 2**24) / 2**24,
-                         round(p.u_max * 2**27) / 2**27)
+                         round(p.u_max * 2**27) / 2**27, round(p.gain_y * 2**24) / 2**24)
 
 
 def gyro_frame(z_e3: int, echo: int) -> Any:
@@ -212,7 +212,9 @@ def test_reflex_waits_for_the_cpg() -> None:
 
 
 @pytest.mark.parametrize("value,names", [
-    ("0.5,0.5", "'0.5,0.5' is not GAIN,GAIN_I,U_MAX"), ("0.5,0.5,0.1,1", "'0.5,0.5,0.1,1' is not"),
+    ("0.5,0.5", "'0.5,0.5' is not GAIN,GAIN_I,U_MAX"), ("0.5,0.5,0.1,1,2", "'0.5,0.5,0.1,1,2' is not"),
+    ("0.5,0.5,0.1,65", "GAIN_Y '65' is not a decimal number in 0..64"), ("0.5,0.5,0.1,-1", "GAIN_Y '-1'"),
+    ("0.5,0.5,0.1,", "GAIN_Y ''"),
     ("", "'' is not GAIN,GAIN_I,U_MAX"), ("a,0,0", "GAIN 'a'"), ("-0.5,0,0.1", "GAIN '-0.5'"),
     ("0.5,65,0.1", "GAIN_I '65' is not a decimal number in 0..64"), ("0.5,0.5,0.6", "U_MAX '0.6'"),
     ("0.5,,0.1", "GAIN_I ''"), ("1e,0,0", "GAIN '1e'"), ("0x10,0,0", "GAIN '0x10'"),
@@ -229,8 +231,9 @@ def test_bad_values_exit_2_with_one_line(value: str, names: str) -> None:
 
 
 @pytest.mark.parametrize("value,want", [("0.5,0.5,0.1", (0.5, 0.5, 0.1)), ("64,64,0.5", (64, 64, 0.5)),
-                                        ("1e-05,2.5E+1,.05", (1e-5, 25, 0.05))])
-def test_good_values_are_accepted(value: str, want: tuple[float, float, float]) -> None:
+                                        ("1e-05,2.5E+1,.05", (1e-5, 25, 0.05)), ("1.5,0.3,0.1,0.25", (1.5, 0.3, 0.1, 0.25)),
+                                        ("64,64,0.5,64", (64, 64, 0.5, 64)), ("0.5,0.5,0.1,0", (0.5, 0.5, 0.1))])
+def test_good_values_are_accepted(value: str, want: tuple[float, ...]) -> None:
     """Accepted values (also in the exponent form Python's %g writes, HeadingParams.option())."""
     assert HeadingParams.parse(value) == HeadingParams(*want)
     r = subprocess.run([str(FW_BIN), "--bus", "udp", "--lockstep", "--port", str(fresh_port()),

@@ -31,6 +31,33 @@ def test_constant_yaw_rate_follows_the_closed_form() -> None:
     assert HeadingReflex.offsets(u) == (-p.u_max, 0.0) and HeadingReflex.offsets(-0.2) == (0.0, -0.2)
 
 
+def test_the_option_and_json_forms_round_trip() -> None:
+    """The 3-field form is gain_y = 0 and is what option() / to_json() write for it (the files and
+    command lines before the term read and write the same); a 4-field one carries gain_y."""
+    p3 = HeadingParams.parse("0.5,0.5,0.1")
+    assert p3.gain_y == 0.0 and p3.option() == "0.5,0.5,0.1" and "gain_y" not in p3.to_json()
+    p4 = HeadingParams.parse("1.5,0.3,0.1,0.25")
+    assert p4.option() == "1.5,0.3,0.1,0.25" and HeadingParams.from_json(p4.to_json()) == p4
+    assert HeadingParams.from_json(p3.to_json()) == p3 == HeadingParams.parse("0.5,0.5,0.1,0")
+
+
+def test_the_line_term_in_closed_form() -> None:
+    """A walk that turns left by itself at b rad/s unless a foot turns out (dpsi/dt = b - K u): the
+    PI alone settles with the heading at 0 and its integral at b / (K gain_i) (a lateral offset v
+    times that); with gain_y the set-point -gain_y lat brings the integral back to 0."""
+    b, K, dt = 0.05, 1.0, 0.02
+    end = {}
+    for gy in (0.0, 0.3):
+        r = HeadingReflex(HeadingParams(1.0, 0.5, 0.3, gy), dt)
+        u = 0.0
+        for _ in range(4000):
+            u = r.tick(b - K * u)
+        end[gy] = (r.psi, r.lat, u)
+    assert abs(end[0.0][0]) < 1e-4 and end[0.0][1] == pytest.approx(b / (K * 0.5), rel=1e-3)
+    assert abs(end[0.3][0]) < 1e-4 and abs(end[0.3][1]) < 1e-3
+    assert end[0.0][2] == pytest.approx(b / K, rel=1e-3) and end[0.3][2] == pytest.approx(b / K, rel=1e-3)
+
+
 def test_stale_samples_are_not_integrated_and_psi_is_bounded() -> None:
     r = HeadingReflex(HeadingParams(1.0, 0.0, 0.5), 0.02)
     r.tick(1.0)
@@ -52,8 +79,10 @@ def test_the_model_sees_the_gyro_as_the_bus_carries_it() -> None:
         assert quantize_gyro(float(w)) == pytest.approx(float(z), abs=1e-12), w
 
 
-@pytest.mark.parametrize("text,what", [("0.5,0.5", "want"), ("a,b,c", "three numbers"), ("-1,0,0.1", "gain must"),
-                                       ("0.5,0.5,0.9", "u_max"), ("100,0,0.1", "gains"), ("nan,0,0.1", "finite")])
+@pytest.mark.parametrize("text,what", [("0.5,0.5", "want"), ("a,b,c", "three or four numbers"), ("-1,0,0.1", "gain must"),
+                                       ("0.5,0.5,0.9", "u_max"), ("100,0,0.1", "gains"), ("nan,0,0.1", "finite"),
+                                       ("0.5,0.5,0.1,1,1", "want"), ("0.5,0.5,0.1,-0.1", "gain_y must"),
+                                       ("0.5,0.5,0.1,65", "gain_y must be <= 64")])
 def test_bad_parameters_are_one_line_errors(text: str, what: str) -> None:
     with pytest.raises(HeadingError, match=what) as e:
         HeadingParams.parse(text)
