@@ -22,7 +22,7 @@ BEAM = (-2.0, 0.0, 0.0)
 
 
 def _trajectory(names: tuple[str, ...]) -> np.ndarray:
-    from sim.bus.protocol import REPO_ROOT
+    from sim.base.paths import REPO_ROOT
     tch = read_teacher(REPO_ROOT / "teachers" / "walk6.csv")
     t = (np.arange(STEPS) + 1) * 0.02
     blend = np.clip(t / 0.5, 0.0, 1.0)[:, None]       # from standing into the gait
