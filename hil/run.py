@@ -208,10 +208,18 @@ def _run(cfg: RunConfig, on_tick: Optional[Callable[[TickAnswer], None]]) -> Run
     plan = _plan(cfg)
     n_ticks, proto, choice, joints, out, scen = plan.n_ticks, plan.proto, plan.choice, plan.joints, plan.out, plan.scen
     world, launched = _start_world(cfg, plan)
-    rec = Recorder()
-    world.record(rec)
-    fw_args = _firmware_args(cfg, choice, n_ticks, joints, plan.nv_dir)
-    bus, log = _open_bus_and_log(cfg, choice, out)
+    try:
+        rec = Recorder()
+        world.record(rec)
+        fw_args = _firmware_args(cfg, choice, n_ticks, joints, plan.nv_dir)
+        bus, log = _open_bus_and_log(cfg, choice, out)
+    except BaseException:   # no bus (or no log): the world and a launched server still end here
+        world.record(None)
+        if cfg.sim != "ode":
+            world.close()
+        if launched is not None:
+            launched.close()
+        raise
     live = _Live()
     fw: Optional[Firmware] = None
     trace: list[tuple[float, int, float, float, float, list[float], list[float]]] = []
@@ -414,7 +422,11 @@ def _open_bus_and_log(cfg: RunConfig, choice: BusChoice, out: Path) -> tuple[Any
     """The bus (opened before the firmware starts: we see its boot-up) and its log."""
     log_channel = choice.channel if choice.kind == "socketcan" else "udp0"
     bus = open_bus(choice.kind, choice.channel, choice.port)   # before the firmware: we see its boot-up
-    log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    try:
+        log = BusLog(out / "bus.log", channel=log_channel, tick_s=cfg.tick_s)
+    except BaseException:
+        bus.shutdown()
+        raise
     return bus, log
 
 
