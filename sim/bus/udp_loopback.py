@@ -138,6 +138,20 @@ class LoopbackUdpBus(can.BusABC):
                                         f"{os.strerror(err) if err else 'short send'}")
         return sent
 
+    def _decode(self, data: bytes) -> Optional[can.Message]:
+        """A datagram as python-can's frame map, or None (counted as a wire error): garbage on the
+        bus, or a CAN FD frame this classic bus does not carry."""
+        try:
+            msg = unpack_message(data, replace={"timestamp": time.time()}, check=True)
+        except Exception:   # not a frame map: count it, go on
+            self.wire_errors += 1
+            return None
+        if msg.is_fd:
+            self.wire_errors += 1
+            return None
+        msg.is_rx = True
+        return msg
+
     def recv_fast(self, timeout: float) -> Optional["RxFrame"]:
         """The next frame from another sender within `timeout` s (0: only what has arrived), or
         None. Raises can.CanOperationError on a receive error, as recv() does."""
@@ -149,16 +163,9 @@ class LoopbackUdpBus(can.BusABC):
                 f = self._cf
                 return RxFrame(f.id, bool(f.flags & 1), f.dlc, bytes(self._ffi.buffer(f.data, f.len)))
             if r == 2:
-                data = bytes(self._ffi.buffer(self._craw[0], self._crawlen[0]))
-                try:
-                    msg = unpack_message(data, replace={"timestamp": time.time()}, check=True)
-                except Exception:   # not a frame map (garbage on the bus): count it, go on
-                    self.wire_errors += 1
+                msg = self._decode(bytes(self._ffi.buffer(self._craw[0], self._crawlen[0])))
+                if msg is None:
                     continue
-                if msg.is_fd:
-                    self.wire_errors += 1
-                    continue
-                msg.is_rx = True
                 return msg   # type: ignore[return-value]
             if r < 0:
                 raise can.CanOperationError(f"udp bus: receive failed: {os.strerror(int(u.err))}")
@@ -201,15 +208,9 @@ class LoopbackUdpBus(can.BusABC):
             if src == self._own:
                 self.own_dropped += 1
                 continue
-            try:
-                msg = unpack_message(data, replace={"timestamp": time.time()}, check=True)
-            except Exception:  # not a frame map (garbage on the bus): count it, go on
-                self.wire_errors += 1
+            msg = self._decode(data)
+            if msg is None:
                 continue
-            if msg.is_fd:
-                self.wire_errors += 1
-                continue
-            msg.is_rx = True
             return msg, False
 
     def send(self, msg: can.Message, timeout: Optional[float] = None) -> None:
